@@ -1,0 +1,203 @@
+"""
+The learned continuous MDP homomorphism h = (f, g) of DHPG and its losses (paper section 6, eqs. 30-31).
+
+Algorithm-independent: used unchanged by ``HomomorphicTD3`` and ``HomomorphicSAC``.
+"""
+
+from typing import NamedTuple
+
+import torch as th
+from torch import nn
+
+from sb3_hpg.common.torch_layers import create_mlp_module
+
+
+class HomomorphismLosses(NamedTuple):
+    """
+    Output of :meth:`MDPHomomorphism.losses`.
+
+    :param lax_bisimulation: L_lax (eq. 30)
+    :param transition: transition term of L_h (eq. 31): Gaussian NLL of f(s_{t+1})
+    :param reward: reward term of L_h (eq. 31)
+    :param abstract_states: s_bar_t = f(s_t), still attached to the graph
+    :param abstract_actions: a_bar_t = g(s_t, a_t), still attached to the graph
+    """
+
+    lax_bisimulation: th.Tensor
+    transition: th.Tensor
+    reward: th.Tensor
+    abstract_states: th.Tensor
+    abstract_actions: th.Tensor
+
+
+class GaussianTransitionModel(nn.Module):
+    """
+    Abstract transition model tau_bar_nu(s_bar' | s_bar, a_bar): a diagonal Gaussian whose mean and
+    log-SD are an MLP of (s_bar, a_bar); the log-SD is squashed into ``[log_std_min, log_std_max]``.
+
+    :param abstract_state_dim: dimension of s_bar
+    :param abstract_action_dim: dimension of a_bar
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param log_std_min: lower bound of log sigma
+    :param log_std_max: upper bound of log sigma
+    """
+
+    def __init__(
+        self,
+        abstract_state_dim: int,
+        abstract_action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        log_std_min: float = -5.0,
+        log_std_max: float = 2.0,
+    ) -> None:
+        super().__init__()
+        if log_std_min >= log_std_max:
+            raise ValueError(f"log_std_min ({log_std_min}) must be < log_std_max ({log_std_max})")
+        self.abstract_state_dim = abstract_state_dim
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+        self.net = create_mlp_module(
+            abstract_state_dim + abstract_action_dim, 2 * abstract_state_dim, net_arch, activation_fn
+        )
+
+    def forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :return: mean and standard deviation of the next abstract state, each ``(batch, abstract_state_dim)``
+        """
+        mean, raw_log_std = self.net(th.cat([abstract_states, abstract_actions], dim=1)).chunk(2, dim=1)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (th.tanh(raw_log_std) + 1.0)
+        return mean, log_std.exp()
+
+
+class MDPHomomorphism(nn.Module):
+    """
+    Learned continuous MDP homomorphism h = (f_phi, g_eta) with the abstract MDP models of DHPG:
+
+    - ``state_encoder`` f_phi(s) -> s_bar
+    - ``action_encoder`` g_eta(s, a) -> a_bar (state-dependent, tanh-bounded to [-1, 1] like actions)
+    - ``transition_model`` tau_bar_nu(s_bar' | s_bar, a_bar), diagonal Gaussian
+    - ``reward_model`` R_bar_rho(s_bar'), the reward predicted from the predicted next abstract state,
+      so that R(s, a) = R_bar(f(s), g(s, a)) can hold
+
+    The losses (:meth:`losses`) use 1-step transitions (s_t, a_t, r_t, s_{t+1}), as the theory's tau and R.
+
+    Choices the paper leaves open, as implemented here:
+
+    - lax bisimulation loss (eq. 30): ``mean_i (||f(s_i) - f(s_j)||_1 - |r_i - r_j| - alpha W2_ij)^2`` with
+      j a random permutation of the batch and ``W2_ij = sqrt(||mu_i - mu_j||^2 + ||sigma_i - sigma_j||^2)``
+      between the predicted next-abstract-state Gaussians. The right-hand side is a detached target (as in
+      DBC): only f (and the pixel encoder) learn from it. The distance is the paper's L1 norm. Since
+      ``||x||_2 <= ||x||_1``, the target's transition term never grows faster than the abstract distance when
+      alpha < 1, so the fixed point is bounded (the authors' per-dimension mean of smooth-L1 against an
+      unnormalised W2 has no such guarantee).
+    - transition term of eq. 31: Gaussian negative log-likelihood of the detached f(s_{t+1}) under
+      tau_bar(f(s_t), g(s_t, a_t)) (rather than the paper's squared error on one sample), masked on
+      terminal transitions (after a termination the next observation is not a state of the task).
+    - reward term of eq. 31: squared error of R_bar on a reparameterised sample of the predicted next
+      abstract state against r_t.
+
+    :param state_dim: dimension of the latent state s (the pixel encoder's features, or the observation)
+    :param action_dim: dimension of the action a
+    :param abstract_state_dim: dimension of s_bar (paper: 50)
+    :param abstract_action_dim: dimension of a_bar (default: ``action_dim``; smaller is an "action collapse")
+    :param net_arch: hidden layers of f, g, tau_bar and R_bar
+    :param activation_fn: activation function
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        abstract_state_dim: int = 50,
+        abstract_action_dim: int | None = None,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        abstract_action_dim = action_dim if abstract_action_dim is None else abstract_action_dim
+        net_arch = [256, 256] if net_arch is None else list(net_arch)
+        for name, value in [
+            ("state_dim", state_dim),
+            ("action_dim", action_dim),
+            ("abstract_state_dim", abstract_state_dim),
+            ("abstract_action_dim", abstract_action_dim),
+        ]:
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        self.state_dim = state_dim
+        self.action_dim = action_dim
+        self.abstract_state_dim = abstract_state_dim
+        self.abstract_action_dim = abstract_action_dim
+
+        self.state_encoder = create_mlp_module(state_dim, abstract_state_dim, net_arch, activation_fn)
+        self.action_encoder = create_mlp_module(
+            state_dim + action_dim, abstract_action_dim, net_arch, activation_fn, squash_output=True
+        )
+        self.transition_model = GaussianTransitionModel(
+            abstract_state_dim, abstract_action_dim, net_arch, activation_fn
+        )
+        self.reward_model = create_mlp_module(abstract_state_dim, 1, net_arch, activation_fn)
+
+    def encode_state(self, states: th.Tensor) -> th.Tensor:
+        """s_bar = f(s)."""
+        return self.state_encoder(states)
+
+    def encode_action(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """a_bar = g(s, a)."""
+        return self.action_encoder(th.cat([states, actions], dim=-1))
+
+    def forward(self, states: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """:return: (f(s), g(s, a))"""
+        return self.encode_state(states), self.encode_action(states, actions)
+
+    def losses(
+        self,
+        states: th.Tensor,
+        actions: th.Tensor,
+        rewards: th.Tensor,
+        next_states: th.Tensor,
+        dones: th.Tensor,
+        lax_transition_weight: float = 0.99,
+    ) -> HomomorphismLosses:
+        """
+        Lax bisimulation and homomorphism losses on a batch of 1-step transitions.
+
+        :param states: s_t, ``(batch, state_dim)``; gradients flow into whatever produced it (the encoder)
+        :param actions: a_t, ``(batch, action_dim)``
+        :param rewards: r_t, ``(batch, 1)``
+        :param next_states: s_{t+1}, ``(batch, state_dim)`` (used as a detached target)
+        :param dones: 1.0 where t -> t+1 is a termination, ``(batch, 1)``
+        :param lax_transition_weight: alpha, the weight of the W2 term in the lax bisimulation target
+        """
+        batch_size = states.shape[0]
+        if batch_size < 2:
+            raise ValueError("The lax bisimulation loss compares pairs of transitions: the batch needs >= 2 samples")
+        abstract_states, abstract_actions = self(states, actions)
+        mean, std = self.transition_model(abstract_states, abstract_actions)
+
+        # Lax bisimulation (eq. 30): the right-hand side is a detached target.
+        permutation = th.randperm(batch_size, device=states.device)
+        abstract_distance = (abstract_states - abstract_states[permutation]).abs().sum(dim=1)
+        with th.no_grad():
+            reward_distance = (rewards - rewards[permutation]).abs().squeeze(1)
+            mean_detached, std_detached = mean.detach(), std.detach()
+            transition_distance = th.sqrt(
+                (mean_detached - mean_detached[permutation]).pow(2).sum(dim=1)
+                + (std_detached - std_detached[permutation]).pow(2).sum(dim=1)
+            )
+            lax_target = reward_distance + lax_transition_weight * transition_distance
+        lax_loss = (abstract_distance - lax_target).pow(2).mean()
+
+        # Homomorphism loss (eq. 31), transition term: NLL of f(s_{t+1}) under tau_bar, terminal steps masked.
+        with th.no_grad():
+            next_abstract_states = self.encode_state(next_states)
+        nll = (0.5 * ((next_abstract_states - mean) / std).pow(2) + th.log(std)).mean(dim=1, keepdim=True)
+        not_terminal = 1.0 - dones
+        transition_loss = (nll * not_terminal).sum() / not_terminal.sum().clamp(min=1.0)
+
+        # Reward term: R_bar on a sample of the predicted next abstract state.
+        predicted_next_abstract_states = mean + std * th.randn_like(std)
+        reward_loss = (self.reward_model(predicted_next_abstract_states) - rewards).pow(2).mean()
+        return HomomorphismLosses(lax_loss, transition_loss, reward_loss, abstract_states, abstract_actions)

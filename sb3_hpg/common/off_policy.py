@@ -1,0 +1,274 @@
+"""Training machinery shared by HomomorphicTD3 and HomomorphicSAC (mixed into SB3's TD3 / SAC)."""
+
+import warnings
+from collections import defaultdict
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
+
+from sb3_hpg.common.augmentation import random_shift
+from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
+from sb3_hpg.common.homomorphism import HomomorphismLosses
+from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
+
+
+class EncodedBatch(NamedTuple):
+    """
+    A replay batch after augmentation and encoding: every encoder runs once per batch.
+
+    :param observations: o_t (augmented), for an actor with its own encoder
+    :param next_observations: o_{t+k} (augmented), for a target actor with its own encoder
+    :param actions: a_t
+    :param rewards: n-step return
+    :param dones: termination inside the n-step window
+    :param discounts: gamma^k of the bootstrap term
+    :param one_step_rewards: r_t
+    :param one_step_dones: termination of t -> t+1
+    :param features: s_t = E(o_t), with gradient into the online encoder
+    :param next_features: s_{t+k} = E_targ(o_{t+k}), no gradient
+    :param one_step_next_features: s_{t+1} = E_targ(o_{t+1}), no gradient
+    """
+
+    observations: th.Tensor
+    next_observations: th.Tensor
+    actions: th.Tensor
+    rewards: th.Tensor
+    dones: th.Tensor
+    discounts: th.Tensor
+    one_step_rewards: th.Tensor
+    one_step_dones: th.Tensor
+    features: th.Tensor
+    next_features: th.Tensor
+    one_step_next_features: th.Tensor
+
+
+HPG_LOSS_NAMES = ("lax_bisimulation_loss", "transition_loss", "reward_loss", "homomorphism_loss")
+
+
+class HomomorphicOffPolicyMixin:
+    """
+    What DHPG adds to an SB3 off-policy actor-critic, independent of the actor type: hyper-parameter checks,
+    the replay buffer with 1-step and n-step fields, DrQ augmentation, one encoder pass per batch, the
+    homomorphism losses stepped together with the critic, the abstract-critic loss, value equivalence and
+    logging. Mixed in before SB3's ``TD3`` / ``SAC`` (``class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3)``).
+    """
+
+    # Provided by SB3's OffPolicyAlgorithm / the algorithm
+    policy: Any
+    observation_space: spaces.Space
+    replay_buffer: Any
+    replay_buffer_class: Any
+    replay_buffer_kwargs: dict[str, Any]
+    policy_kwargs: dict[str, Any]
+    n_steps: int
+    gamma: float
+    tau: float
+    batch_size: int
+    logger: Any
+
+    def _init_homomorphic(
+        self,
+        *,
+        n_steps: int,
+        batch_size: int,
+        tau: float,
+        lax_loss_coef: float,
+        transition_loss_coef: float,
+        reward_loss_coef: float,
+        lax_transition_weight: float | None,
+        augment_images: bool | None,
+        augmentation_pad: int,
+        single_critic: bool,
+    ) -> None:
+        """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
+        if int(n_steps) != n_steps or n_steps < 1:
+            raise ValueError(f"n_steps must be an integer >= 1 (1 gives plain TD targets), got {n_steps}")
+        if batch_size < 2:
+            raise ValueError(f"batch_size must be >= 2 (the lax bisimulation loss compares pairs), got {batch_size}")
+        if not 0.0 <= tau <= 1.0:
+            raise ValueError(f"tau must be in [0, 1], got {tau}")
+        for name, value in [
+            ("lax_loss_coef", lax_loss_coef),
+            ("transition_loss_coef", transition_loss_coef),
+            ("reward_loss_coef", reward_loss_coef),
+        ]:
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        if lax_transition_weight is not None and lax_transition_weight < 0:
+            raise ValueError(f"lax_transition_weight must be >= 0, got {lax_transition_weight}")
+        if lax_transition_weight is not None and lax_transition_weight >= 1:
+            warnings.warn(
+                f"lax_transition_weight={lax_transition_weight} >= 1: the lax bisimulation target is no longer a "
+                "contraction and the abstract distances can grow without bound."
+            )
+        if augmentation_pad < 0:
+            raise ValueError(f"augmentation_pad must be >= 0, got {augmentation_pad}")
+        self.lax_loss_coef = float(lax_loss_coef)
+        self.transition_loss_coef = float(transition_loss_coef)
+        self.reward_loss_coef = float(reward_loss_coef)
+        self.lax_transition_weight = lax_transition_weight
+        self.augment_images = augment_images
+        self.augmentation_pad = int(augmentation_pad)
+        self.single_critic = bool(single_critic)
+        self.policy_kwargs = dict(self.policy_kwargs)  # never mutate the caller's dict
+        if self.policy_kwargs.get("single_critic", self.single_critic) != self.single_critic:
+            raise ValueError(
+                f"Inconsistent single_critic: {self.single_critic} for the algorithm, "
+                f"{self.policy_kwargs['single_critic']} in policy_kwargs"
+            )
+        self.policy_kwargs["single_critic"] = self.single_critic
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_model(self) -> None:
+        images = is_image_space(self.observation_space, check_channels=False)
+        if self.augment_images is None:
+            self.augment_images = images
+        elif self.augment_images and not images:
+            raise ValueError(
+                f"augment_images=True needs image observations (uint8 (C, H, W)), got {self.observation_space}"
+            )
+        if self.lax_transition_weight is None:
+            self.lax_transition_weight = self.gamma
+
+        if self.replay_buffer_class is None:
+            self.replay_buffer_class = NStepFrameStackReplayBuffer
+        if not (
+            isinstance(self.replay_buffer_class, type)
+            and issubclass(self.replay_buffer_class, NStepFrameStackReplayBuffer)
+        ):
+            raise ValueError(
+                f"{type(self).__name__} needs a replay buffer that returns the 1-step and the n-step transition "
+                f"in each sample (NStepFrameStackReplayBuffer or a subclass), got {self.replay_buffer_class}"
+            )
+        for key, value in [("n_steps", self.n_steps), ("gamma", self.gamma)]:
+            if self.replay_buffer_kwargs.get(key, value) != value:
+                raise ValueError(
+                    f"Inconsistent {key}: {value} for the algorithm but {self.replay_buffer_kwargs[key]} in "
+                    "replay_buffer_kwargs; set it once, on the algorithm."
+                )
+            self.replay_buffer_kwargs[key] = value
+        # The n-step buffer is configured above: keep SB3 from substituting its own NStepReplayBuffer.
+        n_steps, self.n_steps = self.n_steps, 1
+        try:
+            super()._setup_model()  # type: ignore[misc]
+        finally:
+            self.n_steps = n_steps
+        self._online_parameters, self._target_parameters = self.policy.target_update_parameters()
+
+    def _create_homomorphic_aliases(self) -> None:
+        self.homomorphism = self.policy.homomorphism
+        self.abstract_critic = self.policy.abstract_critic
+        self.abstract_critic_target = self.policy.abstract_critic_target
+
+    def _homomorphic_optimizers(self) -> list[th.optim.Optimizer]:
+        optimizers = [self.homomorphism.optimizer]
+        if self.abstract_critic.optimizer is not None:
+            optimizers.append(self.abstract_critic.optimizer)
+        return optimizers
+
+    def _homomorphic_state_dicts(self) -> list[str]:
+        names = ["homomorphism.optimizer"]
+        if not self.single_critic:
+            names.append("abstract_critic.optimizer")
+        return names
+
+    # ------------------------------------------------------------------ one gradient step, shared parts
+
+    def _sample_encoded_batch(self, batch_size: int) -> EncodedBatch:
+        """Sample, augment (DrQ random shift, every image independently) and encode a batch."""
+        data: HomomorphicReplayBufferSamples = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[attr-defined]
+        observations, next_observations = data.observations, data.next_observations
+        one_step_next_observations = data.one_step_next_observations
+        same_next = self.n_steps == 1
+        if self.augment_images:
+            observations = random_shift(observations, self.augmentation_pad)
+            next_observations = random_shift(next_observations, self.augmentation_pad)
+            one_step_next_observations = (
+                next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
+            )
+        features = self.policy.critic_features(observations)
+        with th.no_grad():
+            if same_next:
+                next_features = one_step_next_features = self.policy.critic_target_features(next_observations)
+            else:
+                both = self.policy.critic_target_features(th.cat([next_observations, one_step_next_observations]))
+                next_features, one_step_next_features = both.split(batch_size)
+        return EncodedBatch(
+            observations=observations,
+            next_observations=next_observations,
+            actions=data.actions,
+            rewards=data.rewards,
+            dones=data.dones,
+            discounts=data.discounts,
+            one_step_rewards=data.one_step_rewards,
+            one_step_dones=data.one_step_dones,
+            features=features,
+            next_features=next_features,
+            one_step_next_features=one_step_next_features,
+        )
+
+    def _homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
+        """L_lax + L_h on the 1-step transition; returns the parts and their weighted sum."""
+        losses = self.homomorphism.losses(
+            batch.features,
+            batch.actions,
+            batch.one_step_rewards,
+            batch.one_step_next_features,
+            batch.one_step_dones,
+            lax_transition_weight=self.lax_transition_weight,
+        )
+        total = (
+            self.lax_loss_coef * losses.lax_bisimulation
+            + self.transition_loss_coef * losses.transition
+            + self.reward_loss_coef * losses.reward
+        )
+        return losses, total
+
+    def _step_critics(self, loss: th.Tensor) -> None:
+        """
+        One backward of critic + homomorphism (+ abstract critic) losses and one step of the critic
+        (which holds the online encoder), homomorphism and abstract-critic optimisers.
+        The abstract-critic loss reads detached inputs, so its gradient reaches Q_bar only.
+        """
+        optimizers = [self.policy.critic.optimizer, *self._homomorphic_optimizers()]
+        for optimizer in optimizers:
+            optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        for optimizer in optimizers:
+            optimizer.step()
+
+    @staticmethod
+    def _td_loss(current_q_values: tuple[th.Tensor, ...], target_q_values: th.Tensor) -> th.Tensor:
+        return sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)  # type: ignore[return-value]
+
+    @staticmethod
+    def _value_equivalence(q_values: th.Tensor, abstract_q_values: th.Tensor) -> tuple[float, float]:
+        """
+        mean |Q(s, a) - Q_bar(f(s), g(s, a))| on the batch, raw and normalised by the range of Q on the
+        batch (paper appendix F.1).
+        """
+        with th.no_grad():
+            error = (q_values - abstract_q_values).abs().mean()
+            q_range = (q_values.max() - q_values.min()).clamp(min=1e-6)
+        return error.item(), (error / q_range).item()
+
+    def _polyak_update_targets(self) -> None:
+        polyak_update(self._online_parameters, self._target_parameters, self.tau)
+
+    def _record_homomorphic_logs(self, logs: dict[str, list[float]]) -> None:
+        for key, values in logs.items():
+            if values:
+                self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    @staticmethod
+    def _new_logs() -> defaultdict[str, list[float]]:
+        return defaultdict(list)
+
+    def _excluded_homomorphic_save_params(self) -> list[str]:
+        return ["homomorphism", "abstract_critic", "abstract_critic_target", "_online_parameters", "_target_parameters"]

@@ -1,0 +1,134 @@
+"""Networks shared by the sb3_hpg policies: the DrQ-v2 pixel encoder and the twin abstract critic."""
+
+import gymnasium as gym
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from torch import nn
+
+
+def check_image_space(observation_space: gym.Space, name: str) -> None:
+    """
+    Raise a ``ValueError`` naming the problem unless ``observation_space`` is a uint8,
+    channel-first image space (what SB3 hands a CNN after its automatic ``VecTransposeImage``).
+
+    :param observation_space: the observation space the CNN will read
+    :param name: name of the network, for the message
+    """
+    if isinstance(observation_space, spaces.Dict):
+        raise ValueError(f"{name} reads a single image, not a Dict observation space: {observation_space}")
+    if not is_image_space(observation_space, check_channels=False, normalized_image=False):
+        raise ValueError(
+            f"{name} needs images: a 3-d Box of dtype uint8 with bounds [0, 255], shape (channels, height, width); "
+            f"got {observation_space}. For state vectors use 'MlpPolicy'."
+        )
+    if not is_image_space_channels_first(observation_space):  # type: ignore[arg-type]
+        raise ValueError(
+            f"{name} needs channel-first images (channels, height, width); got shape {observation_space.shape}. "
+            "SB3 transposes channel-last image envs automatically (VecTransposeImage) when it wraps them; "
+            "a VecEnv built by hand must be wrapped with VecTransposeImage."
+        )
+
+
+class DrQv2Encoder(BaseFeaturesExtractor):
+    """
+    Pixel encoder E_mu of DrQ-v2 / DHPG (paper appendix E): four 3x3 convolutions with 32 filters
+    (stride 2, then 1) and ReLU, flattened, then Linear -> LayerNorm -> tanh to ``features_dim``.
+    The input is the image scaled to [0, 1] by SB3's ``preprocess_obs`` and centred (x - 0.5).
+
+    :param observation_space: uint8 channel-first image space, e.g. ``(9, 84, 84)`` for 3 stacked RGB frames
+    :param features_dim: dimension of the latent state s (paper: 50)
+    :param n_filters: channels of every convolution
+    :param n_conv_layers: number of convolutions (the first has stride 2)
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        features_dim: int = 50,
+        n_filters: int = 32,
+        n_conv_layers: int = 4,
+    ) -> None:
+        check_image_space(observation_space, type(self).__name__)
+        if features_dim < 1 or n_filters < 1 or n_conv_layers < 1:
+            raise ValueError("features_dim, n_filters and n_conv_layers must be >= 1")
+        super().__init__(observation_space, features_dim)
+        n_input_channels, height, width = observation_space.shape  # type: ignore[misc]
+        min_size = 2 * n_conv_layers + 2
+        if min(height, width) < min_size:
+            raise ValueError(
+                f"Images of {height}x{width} are too small for {n_conv_layers} 3x3 convolutions (min {min_size})"
+            )
+        layers: list[nn.Module] = [nn.Conv2d(n_input_channels, n_filters, 3, stride=2), nn.ReLU()]
+        for _ in range(n_conv_layers - 1):
+            layers += [nn.Conv2d(n_filters, n_filters, 3, stride=1), nn.ReLU()]
+        layers.append(nn.Flatten())
+        self.convnet = nn.Sequential(*layers)
+        with th.no_grad():
+            n_flatten = self.convnet(th.zeros(1, *observation_space.shape)).shape[1]  # type: ignore[misc]
+        self.trunk = nn.Sequential(nn.Linear(n_flatten, features_dim), nn.LayerNorm(features_dim), nn.Tanh())
+        self.apply(_orthogonal_init)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.trunk(self.convnet(observations - 0.5))
+
+
+def _orthogonal_init(module: nn.Module) -> None:
+    """Orthogonal initialisation of DrQ-v2 (ReLU gain for convolutions)."""
+    if isinstance(module, nn.Linear):
+        nn.init.orthogonal_(module.weight)
+        nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.Conv2d):
+        nn.init.orthogonal_(module.weight, nn.init.calculate_gain("relu"))
+        nn.init.zeros_(module.bias)
+
+
+def create_mlp_module(
+    input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module], squash_output: bool = False
+) -> nn.Sequential:
+    """SB3's ``create_mlp`` as an ``nn.Sequential``."""
+    return nn.Sequential(*create_mlp(input_dim, output_dim, net_arch, activation_fn, squash_output=squash_output))
+
+
+class AbstractCritic(nn.Module):
+    """
+    Twin abstract critic Q_bar(s_bar, a_bar) on the abstract MDP: ``n_critics`` MLPs on the concatenated
+    abstract state and abstract action (same layout as SB3's ``ContinuousCritic`` heads).
+
+    :param abstract_state_dim: dimension of s_bar = f(s)
+    :param abstract_action_dim: dimension of a_bar = g(s, a)
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param n_critics: number of Q networks (clipped double-Q uses the minimum)
+    :param q_networks: existing Q networks to use instead of new ones (``single_critic=True``: the
+        critic of the actual MDP also serves the abstract MDP)
+    """
+
+    def __init__(
+        self,
+        abstract_state_dim: int,
+        abstract_action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        n_critics: int = 2,
+        q_networks: list[nn.Module] | None = None,
+    ) -> None:
+        super().__init__()
+        self.abstract_state_dim = abstract_state_dim
+        self.abstract_action_dim = abstract_action_dim
+        if q_networks is None:
+            q_networks = [
+                create_mlp_module(abstract_state_dim + abstract_action_dim, 1, net_arch, activation_fn)
+                for _ in range(n_critics)
+            ]
+        self.q_networks = nn.ModuleList(q_networks)
+        self.n_critics = len(self.q_networks)
+
+    def forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        q_input = th.cat([abstract_states, abstract_actions], dim=1)
+        return tuple(q_net(q_input) for q_net in self.q_networks)
+
+    def q1_forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> th.Tensor:
+        """Q_bar of the first network only (the deterministic HPG term)."""
+        return self.q_networks[0](th.cat([abstract_states, abstract_actions], dim=1))
