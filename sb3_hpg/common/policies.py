@@ -179,6 +179,6 @@ class HomomorphicPolicyMixin:
         pairs = self.target_network_pairs()
         online = unique_parameters(*(online for online, _ in pairs))
         target = unique_parameters(*(target for _, target in pairs))
-        if len(online) != len(target) or any(o.shape != t.shape for o, t in zip(online, target)):
+        if len(online) != len(target) or any(o.shape != t.shape for o, t in zip(online, target, strict=True)):
             raise RuntimeError("The online and target networks do not have the same structure")
         return online, target
