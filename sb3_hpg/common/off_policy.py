@@ -7,6 +7,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
@@ -14,6 +15,7 @@ from torch.nn import functional as F
 from sb3_hpg.common.augmentation import random_shift
 from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
 from sb3_hpg.common.homomorphism import HomomorphismLosses
+from sb3_hpg.common.policies import check_observation_space
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
 
 
@@ -47,7 +49,24 @@ class EncodedBatch(NamedTuple):
     one_step_next_features: th.Tensor
 
 
-HPG_LOSS_NAMES = ("lax_bisimulation_loss", "transition_loss", "reward_loss", "homomorphism_loss")
+class CriticLosses(NamedTuple):
+    """
+    The losses of the critic step of one batch.
+
+    :param critic: TD loss of the actual critic (n-step target)
+    :param abstract_critic: TD loss of the abstract critic (n-step target, detached abstract inputs)
+    :param homomorphism: weighted sum of the homomorphism losses
+    :param homomorphism_parts: the individual homomorphism losses and f(s), g(s, a)
+    :param q_values: Q_1(s, a) of the batch
+    :param abstract_q_values: Q_bar_1(f(s), g(s, a)) of the batch
+    """
+
+    critic: th.Tensor
+    abstract_critic: th.Tensor
+    homomorphism: th.Tensor
+    homomorphism_parts: HomomorphismLosses
+    q_values: th.Tensor
+    abstract_q_values: th.Tensor
 
 
 class HomomorphicOffPolicyMixin:
@@ -70,6 +89,23 @@ class HomomorphicOffPolicyMixin:
     tau: float
     batch_size: int
     logger: Any
+
+    @staticmethod
+    def _check_env_spaces(env: Any, verbose: int, algorithm: str) -> Any:
+        """
+        Make the env (if given by id) and reject unsupported spaces with a message naming the problem,
+        before SB3's generic checks (which would suggest a ``MultiInputPolicy`` these algorithms do not have).
+        """
+        if env is None:
+            return env
+        env = maybe_make_env(env, verbose)
+        if not isinstance(env.action_space, spaces.Box):
+            raise ValueError(
+                f"{algorithm} needs a continuous (Box) action space, got {env.action_space}: "
+                "discrete actions are not supported (the HPG theorems are for continuous actions)."
+            )
+        check_observation_space(env.observation_space, algorithm)
+        return env
 
     def _init_homomorphic(
         self,
@@ -260,6 +296,18 @@ class HomomorphicOffPolicyMixin:
 
     def _polyak_update_targets(self) -> None:
         polyak_update(self._online_parameters, self._target_parameters, self.tau)
+
+    def _log_critic_losses(self, losses: CriticLosses, logs: dict[str, list[float]]) -> None:
+        error, normalised_error = self._value_equivalence(losses.q_values, losses.abstract_q_values)
+        parts = losses.homomorphism_parts
+        logs["critic_loss"].append(losses.critic.item())
+        logs["abstract_critic_loss"].append(losses.abstract_critic.item())
+        logs["lax_bisimulation_loss"].append(parts.lax_bisimulation.item())
+        logs["transition_loss"].append(parts.transition.item())
+        logs["reward_loss"].append(parts.reward.item())
+        logs["homomorphism_loss"].append(losses.homomorphism.item())
+        logs["value_equivalence_abs_error"].append(error)
+        logs["value_equivalence_error"].append(normalised_error)
 
     def _record_homomorphic_logs(self, logs: dict[str, list[float]]) -> None:
         for key, values in logs.items():

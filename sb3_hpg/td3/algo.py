@@ -13,7 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_hpg.common.noise import LinearNormalActionNoise
-from sb3_hpg.common.off_policy import EncodedBatch, HomomorphicOffPolicyMixin
+from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 
 SelfHomomorphicTD3 = TypeVar("SelfHomomorphicTD3", bound="HomomorphicTD3")
@@ -130,6 +130,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        env = self._check_env_spaces(env, verbose, "HomomorphicTD3")
         if hpg_update not in HPG_UPDATES:
             raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
         if policy_delay < 1:
@@ -199,55 +200,14 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer, *self._homomorphic_optimizers()])
-        policy = self.policy
         logs = self._new_logs()
 
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self._sample_encoded_batch(batch_size)
-
-            with th.no_grad():
-                # Target action with clipped smoothing noise, shared by the actual and the abstract target
-                noise = (
-                    batch.actions.clone()
-                    .normal_(0, self.target_policy_noise)
-                    .clamp_(-self.target_noise_clip, self.target_noise_clip)
-                )
-                next_actor_features = policy.actor_target_features(batch.next_observations, batch.next_features)
-                next_actions = (self.actor_target.mu(next_actor_features) + noise).clamp(-1, 1)
-                next_q_values = th.cat(policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
-                target_q_values = (
-                    batch.rewards + (1 - batch.dones) * batch.discounts * next_q_values.min(dim=1, keepdim=True)[0]
-                )
-
-                # Abstract MDP target: a_bar' = g(s', pi_targ(s') + noise)
-                next_abstract_states = self.homomorphism.encode_state(batch.next_features)
-                next_abstract_actions = self.homomorphism.encode_action(batch.next_features, next_actions)
-                next_abstract_q = th.cat(
-                    self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1
-                )
-                target_abstract_q = (
-                    batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q.min(dim=1, keepdim=True)[0]
-                )
-
-            current_q_values = policy.q_values(self.critic, batch.features, batch.actions)
-            critic_loss = self._td_loss(current_q_values, target_q_values)
-            homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
-            current_abstract_q = self.abstract_critic(
-                homomorphism_losses.abstract_states.detach(), homomorphism_losses.abstract_actions.detach()
-            )
-            abstract_critic_loss = self._td_loss(current_abstract_q, target_abstract_q)
-            self._step_critics(critic_loss + homomorphism_loss + abstract_critic_loss)
-
-            error, normalised_error = self._value_equivalence(current_q_values[0], current_abstract_q[0])
-            logs["critic_loss"].append(critic_loss.item())
-            logs["abstract_critic_loss"].append(abstract_critic_loss.item())
-            logs["lax_bisimulation_loss"].append(homomorphism_losses.lax_bisimulation.item())
-            logs["transition_loss"].append(homomorphism_losses.transition.item())
-            logs["reward_loss"].append(homomorphism_losses.reward.item())
-            logs["homomorphism_loss"].append(homomorphism_loss.item())
-            logs["value_equivalence_abs_error"].append(error)
-            logs["value_equivalence_error"].append(normalised_error)
+            losses = self._critic_losses(batch)
+            self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
+            self._log_critic_losses(losses, logs)
 
             if self._n_updates % self.policy_delay == 0:
                 self._update_actor(batch, logs)
@@ -261,25 +221,63 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         if noise_std is not None:
             self.logger.record("train/exploration_noise_std", noise_std)
 
-    def _update_actor(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> None:
-        """DPG + HPG actor update(s) on detached features (the encoder and critics are not stepped)."""
+    def _critic_losses(self, batch: EncodedBatch) -> CriticLosses:
+        """TD3 critic loss, homomorphism losses and abstract-critic loss of one batch (nothing stepped)."""
+        policy = self.policy
+        with th.no_grad():
+            # Target action with clipped smoothing noise, shared by the actual and the abstract target
+            noise = batch.actions.clone().normal_(0, self.target_policy_noise)
+            noise = noise.clamp_(-self.target_noise_clip, self.target_noise_clip)
+            next_actor_features = policy.actor_target_features(batch.next_observations, batch.next_features)
+            next_actions = (self.actor_target.mu(next_actor_features) + noise).clamp(-1, 1)
+            next_q_values = th.cat(policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
+            next_q_values = next_q_values.min(dim=1, keepdim=True)[0]
+            target_q_values = batch.rewards + (1 - batch.dones) * batch.discounts * next_q_values
+
+            # Abstract MDP target: a_bar' = g(s', pi_targ(s') + noise)
+            next_abstract_states = self.homomorphism.encode_state(batch.next_features)
+            next_abstract_actions = self.homomorphism.encode_action(batch.next_features, next_actions)
+            next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
+            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0]
+            target_abstract_q = batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
+
+        current_q_values = policy.q_values(self.critic, batch.features, batch.actions)
+        homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
+        current_abstract_q = self.abstract_critic(
+            homomorphism_losses.abstract_states.detach(), homomorphism_losses.abstract_actions.detach()
+        )
+        return CriticLosses(
+            critic=self._td_loss(current_q_values, target_q_values),
+            abstract_critic=self._td_loss(current_abstract_q, target_abstract_q),
+            homomorphism=homomorphism_loss,
+            homomorphism_parts=homomorphism_losses,
+            q_values=current_q_values[0],
+            abstract_q_values=current_abstract_q[0],
+        )
+
+    def _actor_losses(self, batch: EncodedBatch) -> tuple[th.Tensor, th.Tensor]:
+        """
+        DPG loss -Q(s, pi(s)) and HPG loss -Q_bar(f(s), g(s, pi(s))) on detached states: their gradient
+        reaches the actor's parameters (and the critics', f's and g's .grad, which are never stepped by it).
+        """
         states = batch.features.detach()
         with th.no_grad():
             abstract_states = self.homomorphism.encode_state(states)
+        actions_pi = self.actor.mu(self.policy.actor_features(batch.observations, batch.features))
+        dpg_loss = -self.policy.q_values(self.critic, states, actions_pi)[0].mean()
+        abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
+        hpg_loss = -self.abstract_critic.q1_forward(abstract_states, abstract_actions_pi).mean()
+        return dpg_loss, hpg_loss
 
-        def losses() -> tuple[th.Tensor, th.Tensor]:
-            actions_pi = self.actor.mu(self.policy.actor_features(batch.observations, batch.features))
-            dpg_loss = -self.policy.q_values(self.critic, states, actions_pi)[0].mean()
-            abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
-            hpg_loss = -self.abstract_critic.q1_forward(abstract_states, abstract_actions_pi).mean()
-            return dpg_loss, hpg_loss
+    def _update_actor(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> None:
+        """DPG + HPG actor update(s) (paper appendix F.3 variants); the encoder and critics are not stepped."""
 
         def step(loss: th.Tensor) -> None:
             self.actor.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.actor.optimizer.step()
 
-        dpg_loss, hpg_loss = losses()
+        dpg_loss, hpg_loss = self._actor_losses(batch)
         if self.hpg_update == "sum":
             actor_loss = dpg_loss + hpg_loss
             step(actor_loss)
@@ -288,7 +286,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             step(actor_loss)
         else:  # independent: a DPG step, then an HPG step with the updated actor
             step(dpg_loss)
-            _, hpg_loss = losses()
+            _, hpg_loss = self._actor_losses(batch)
             step(hpg_loss)
             actor_loss = dpg_loss + hpg_loss
         logs["actor_loss"].append(actor_loss.item())
