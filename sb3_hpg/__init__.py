@@ -1,7 +1,18 @@
 """sb3_hpg: Deep Homomorphic Policy Gradient (DHPG) algorithms for Stable-Baselines3."""
 
+from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
+from sb3_hpg.common.noise import LinearNormalActionNoise
+from sb3_hpg.common.torch_layers import DrQv2Encoder
+from sb3_hpg.sac import HomomorphicSAC
 from sb3_hpg.td3 import HomomorphicTD3
 
 __version__ = "0.1.0"
 
-__all__ = ["HomomorphicTD3", "__version__"]
+__all__ = [
+    "DrQv2Encoder",
+    "HomomorphicSAC",
+    "HomomorphicTD3",
+    "LinearNormalActionNoise",
+    "NStepFrameStackReplayBuffer",
+    "__version__",
+]

@@ -1,0 +1,481 @@
+"""HomomorphicSAC: stochastic Deep Homomorphic Policy Gradient (DHPG) with policy lifting, on SB3's SAC."""
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import FloatSchedule, polyak_update, update_learning_rate
+
+from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
+from sb3_hpg.sac.policies import (
+    CnnPolicy,
+    HomomorphicSACPolicy,
+    MlpPolicy,
+    actor_distribution_from_features,
+    sample_squashed,
+)
+
+SelfHomomorphicSAC = TypeVar("SelfHomomorphicSAC", bound="HomomorphicSAC")
+
+LIFT_TO = ("both", "abstract")
+HPG_UPDATES = ("sum", "hpg_only")
+
+
+class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
+    """
+    Stochastic Deep Homomorphic Policy Gradient (DHPG, JMLR 2024, section 6, theorem 3, algorithm 1).
+
+    SAC learns, jointly with the policy, an MDP homomorphism h = (f, g) (lax bisimulation and homomorphism
+    losses on 1-step transitions) and trains, besides the acting policy pi_up(a | s) and its critic Q,
+    an abstract policy pi_bar(a_bar | s_bar) by the stochastic HPG (an abstract SAC update against the
+    abstract critic Q_bar). The policy-lifting loss (eq. 27) couples them: it matches the mean and SD of
+    g(s, a), a ~ pi_up(. | s), against those of a_bar ~ pi_bar(. | f(s)), estimated from ``lifting_samples``
+    samples per state, with weight ``lifting_coef``.
+
+    ``lift_to="both"`` (default, algorithm 1 of the paper) lets the lifting loss update both policies, so the
+    abstract MDP's gradient reaches the policy that acts. ``lift_to="abstract"`` is the authors' released
+    form (only pi_bar moves; the acting policy is then plain SAC plus auxiliary losses).
+    ``hpg_update="hpg_only"`` drops the SAC actor loss: the acting policy learns only through lifting.
+
+    Entropy: SB3's ``ent_coef`` machinery (``"auto"``: learned temperature alpha with target entropy
+    ``target_entropy``, default -|A|) for the acting policy. The abstract actor's entropy term uses
+    ``abstract_ent_coef``: ``"shared"`` (default: the same alpha, detached), ``"auto"`` / ``"auto_<init>"``
+    (its own learned temperature with target ``abstract_target_entropy``, default -|A_bar|) or a float
+    (0 removes the abstract entropy term, the reading of the paper's section 5.3 remark). The abstract
+    critic's soft target uses the same coefficient.
+
+    Defaults follow the paper's table 3 and the authors' stochastic agent where they differ from SB3's SAC:
+    ``learning_rate=1e-4``, ``learning_starts=2000``, ``tau=0.01``, targets and actors every 2 critic
+    updates, ``n_steps=3``, initial temperature 0.01 with learning rate 0.1, K = 100 lifting samples and
+    lifting weight 100.
+
+    :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed)
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: steps of uniformly random actions before learning starts
+    :param batch_size: minibatch size of each gradient update
+    :param tau: soft update coefficient of all target networks (encoder, critics, abstract actor)
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps (int or ``(n, "step" | "episode")``)
+    :param gradient_steps: gradient steps after each rollout (-1: as many as environment steps)
+    :param action_noise: optional extra action noise (SAC explores through its stochastic policy)
+    :param replay_buffer_class: a replay buffer returning 1-step and n-step fields
+        (default :class:`NStepFrameStackReplayBuffer`, storing each frame once)
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (``n_steps``/``gamma`` come from the algorithm)
+    :param optimize_memory_usage: not supported (the default buffer already stores each frame once)
+    :param n_steps: n of the n-step return of the actual and abstract critics (1: plain TD)
+    :param ent_coef: entropy coefficient alpha of the acting policy (``"auto"``, ``"auto_<init>"`` or a float)
+    :param ent_coef_learning_rate: learning rate of the learned temperature(s); ``None``: ``learning_rate``
+    :param target_update_interval: targets are Polyak-averaged every ``target_update_interval`` critic updates
+    :param policy_delay: both actors, the lifting loss and the temperatures are updated every ``policy_delay``
+        critic updates (paper: 2)
+    :param target_entropy: target entropy of the acting policy (``"auto"``: -|A|)
+    :param abstract_ent_coef: entropy coefficient of the abstract policy (see above)
+    :param abstract_target_entropy: target entropy of the abstract policy (``"auto"``: -|A_bar|)
+    :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"``
+    :param hpg_update: ``"sum"`` (SAC actor loss + lifting for the acting policy) or ``"hpg_only"`` (lifting only)
+    :param lifting_coef: weight of the lifting loss
+    :param lifting_samples: K, samples per state of each policy in the lifting loss
+    :param single_critic: one critic serves both MDPs (the abstract critic is the actual one)
+    :param lax_loss_coef: weight of the lax bisimulation loss
+    :param transition_loss_coef: weight of the abstract transition loss
+    :param reward_loss_coef: weight of the abstract reward loss
+    :param lax_transition_weight: alpha of the lax bisimulation target (default: ``gamma``)
+    :param augment_images: DrQ random-shift augmentation; default on for image observations
+    :param augmentation_pad: maximal shift in pixels
+    :param use_sde: not supported
+    :param sde_sample_freq: not supported
+    :param use_sde_at_warmup: not supported
+    :param stats_window_size: window size of the rollout logging
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments of the policy (``abstract_state_dim``, ``abstract_action_dim``, ...)
+    :param verbose: verbosity level: 0 none, 1 info, 2 debug
+    :param seed: seed of the pseudo random generators
+    :param device: device (cpu, cuda, ...) on which the code should be run
+    :param _init_setup_model: whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
+    policy: HomomorphicSACPolicy
+
+    def __init__(
+        self,
+        policy: str | type[HomomorphicSACPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 2000,
+        batch_size: int = 256,
+        tau: float = 0.01,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 3,
+        ent_coef: str | float = "auto_0.01",
+        ent_coef_learning_rate: float | Schedule | None = 0.1,
+        target_update_interval: int = 2,
+        policy_delay: int = 2,
+        target_entropy: str | float = "auto",
+        abstract_ent_coef: str | float = "shared",
+        abstract_target_entropy: str | float = "auto",
+        lift_to: str = "both",
+        hpg_update: str = "sum",
+        lifting_coef: float = 100.0,
+        lifting_samples: int = 100,
+        single_critic: bool = False,
+        lax_loss_coef: float = 1.0,
+        transition_loss_coef: float = 1.0,
+        reward_loss_coef: float = 1.0,
+        lax_transition_weight: float | None = None,
+        augment_images: bool | None = None,
+        augmentation_pad: int = 4,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        use_sde_at_warmup: bool = False,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        env = self._check_env_spaces(env, verbose, "HomomorphicSAC")
+        if lift_to not in LIFT_TO:
+            raise ValueError(f"lift_to must be one of {LIFT_TO}, got {lift_to!r}")
+        if hpg_update not in HPG_UPDATES:
+            raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
+        if hpg_update == "hpg_only" and lift_to != "both":
+            raise ValueError(
+                "Inconsistent hyper-parameters: hpg_update='hpg_only' trains the acting policy only through the "
+                "lifting loss, which needs lift_to='both' (with lift_to='abstract' the acting policy would never learn)."
+            )
+        if lifting_samples < 2:
+            raise ValueError(
+                f"lifting_samples must be >= 2 (the lifting loss matches standard deviations), got {lifting_samples}"
+            )
+        if lifting_coef < 0:
+            raise ValueError(f"lifting_coef must be >= 0, got {lifting_coef}")
+        if policy_delay < 1 or target_update_interval < 1:
+            raise ValueError("policy_delay and target_update_interval must be >= 1")
+        if use_sde or use_sde_at_warmup:
+            raise ValueError("HomomorphicSAC does not support gSDE (use_sde=True)")
+        if optimize_memory_usage:
+            raise ValueError(
+                "optimize_memory_usage is not supported: the default NStepFrameStackReplayBuffer already stores each "
+                "frame once and handles timeouts correctly."
+            )
+        self._check_abstract_ent_coef(abstract_ent_coef)
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            ent_coef=ent_coef,
+            target_update_interval=target_update_interval,
+            target_entropy=target_entropy,
+            use_sde=False,
+            sde_sample_freq=sde_sample_freq,
+            use_sde_at_warmup=False,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.ent_coef_learning_rate = ent_coef_learning_rate
+        self.policy_delay = policy_delay
+        self.abstract_ent_coef = abstract_ent_coef
+        self.abstract_target_entropy = abstract_target_entropy
+        self.lift_to = lift_to
+        self.hpg_update = hpg_update
+        self.lifting_coef = float(lifting_coef)
+        self.lifting_samples = int(lifting_samples)
+        self._init_homomorphic(
+            n_steps=n_steps,
+            batch_size=batch_size,
+            tau=tau,
+            lax_loss_coef=lax_loss_coef,
+            transition_loss_coef=transition_loss_coef,
+            reward_loss_coef=reward_loss_coef,
+            lax_transition_weight=lax_transition_weight,
+            augment_images=augment_images,
+            augmentation_pad=augmentation_pad,
+            single_critic=single_critic,
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _check_abstract_ent_coef(value: str | float) -> None:
+        if isinstance(value, str):
+            if value == "shared" or value == "auto":
+                return
+            if value.startswith("auto_"):
+                try:
+                    if float(value[5:]) > 0:
+                        return
+                except ValueError:
+                    pass
+            raise ValueError(
+                f"abstract_ent_coef must be 'shared', 'auto', 'auto_<init > 0>' or a float >= 0, got {value!r}"
+            )
+        if float(value) < 0:
+            raise ValueError(f"abstract_ent_coef must be >= 0, got {value}")
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        lr = self.learning_rate if self.ent_coef_learning_rate is None else self.ent_coef_learning_rate
+        self.ent_coef_lr_schedule = lr if callable(lr) else FloatSchedule(lr)
+        if self.ent_coef_optimizer is not None:
+            update_learning_rate(self.ent_coef_optimizer, self.ent_coef_lr_schedule(1))
+
+        abstract_action_dim = self.policy.abstract_action_dim
+        if self.abstract_target_entropy == "auto":
+            self.abstract_target_entropy = -float(abstract_action_dim)
+        self.abstract_target_entropy = float(self.abstract_target_entropy)
+        self.log_abstract_ent_coef: th.Tensor | None = None
+        self.abstract_ent_coef_optimizer: th.optim.Optimizer | None = None
+        if isinstance(self.abstract_ent_coef, str) and self.abstract_ent_coef.startswith("auto"):
+            init_value = float(self.abstract_ent_coef.split("_")[1]) if "_" in self.abstract_ent_coef else 1.0
+            self.log_abstract_ent_coef = th.log(th.full((1,), init_value, device=self.device)).requires_grad_(True)
+            self.abstract_ent_coef_optimizer = th.optim.Adam(
+                [self.log_abstract_ent_coef], lr=self.ent_coef_lr_schedule(1)
+            )
+        elif self.abstract_ent_coef != "shared":
+            self.abstract_ent_coef_tensor = th.tensor(float(self.abstract_ent_coef), device=self.device)
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self._create_homomorphic_aliases()
+        self.abstract_actor = self.policy.abstract_actor
+        self.abstract_actor_target = self.policy.abstract_actor_target
+
+    # ------------------------------------------------------------------ temperatures
+
+    def _ent_coef(self) -> th.Tensor:
+        if self.ent_coef_optimizer is not None:
+            return th.exp(self.log_ent_coef.detach())
+        return self.ent_coef_tensor
+
+    def _abstract_ent_coef(self) -> th.Tensor:
+        if self.abstract_ent_coef == "shared":
+            return self._ent_coef()
+        if self.log_abstract_ent_coef is not None:
+            return th.exp(self.log_abstract_ent_coef.detach())
+        return self.abstract_ent_coef_tensor
+
+    def _temperature_optimizers(self) -> list[th.optim.Optimizer]:
+        return [opt for opt in [self.ent_coef_optimizer, self.abstract_ent_coef_optimizer] if opt is not None]
+
+    # ------------------------------------------------------------------ training
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(
+            [
+                self.actor.optimizer,
+                self.critic.optimizer,
+                self.abstract_actor.optimizer,
+                *self._homomorphic_optimizers(),
+            ]
+        )
+        for optimizer in self._temperature_optimizers():
+            update_learning_rate(optimizer, self.ent_coef_lr_schedule(self._current_progress_remaining))
+        logs = self._new_logs()
+
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            batch = self._sample_encoded_batch(batch_size)
+            losses = self._critic_losses(batch)
+            self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
+            self._log_critic_losses(losses, logs)
+
+            if self._n_updates % self.policy_delay == 0:
+                self._update_actors(batch, logs)
+            if self._n_updates % self.target_update_interval == 0:
+                self._polyak_update_targets()
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_homomorphic_logs(logs)
+
+    def _critic_losses(self, batch: EncodedBatch) -> CriticLosses:
+        """SAC critic loss, homomorphism losses and abstract SAC critic loss of one batch (nothing stepped)."""
+        policy = self.policy
+        with th.no_grad():
+            # Actual MDP: a' ~ pi_up(. | s'), soft n-step target
+            next_actor_features = policy.actor_features(batch.next_observations, batch.next_features)
+            mean, log_std = actor_distribution_from_features(self.actor, next_actor_features)
+            next_actions, next_log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std)
+            next_q = th.cat(policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
+            next_q = next_q.min(dim=1, keepdim=True)[0] - self._ent_coef() * next_log_prob.reshape(-1, 1)
+            target_q_values = batch.rewards + (1 - batch.dones) * batch.discounts * next_q
+
+            # Abstract MDP: a_bar' ~ pi_bar_targ(. | f(s')), soft n-step target
+            next_abstract_states = self.homomorphism.encode_state(batch.next_features)
+            next_abstract_actions, next_abstract_log_prob = self.abstract_actor_target.action_log_prob(
+                next_abstract_states
+            )
+            next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
+            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0]
+            next_abstract_q = next_abstract_q - self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
+            target_abstract_q = batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
+
+        current_q_values = policy.q_values(self.critic, batch.features, batch.actions)
+        homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
+        current_abstract_q = self.abstract_critic(
+            homomorphism_losses.abstract_states.detach(), homomorphism_losses.abstract_actions.detach()
+        )
+        return CriticLosses(
+            critic=0.5 * self._td_loss(current_q_values, target_q_values),
+            abstract_critic=0.5 * self._td_loss(current_abstract_q, target_abstract_q),
+            homomorphism=homomorphism_loss,
+            homomorphism_parts=homomorphism_losses,
+            q_values=current_q_values[0],
+            abstract_q_values=current_abstract_q[0],
+        )
+
+    def _lifting_loss(self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor) -> th.Tensor:
+        """
+        Policy-lifting loss (eq. 27): squared differences of the mean and of the SD of g(s, a), a ~ pi_up(. | s),
+        and of a_bar ~ pi_bar(. | f(s)), each estimated from K = ``lifting_samples`` samples per state, summed over
+        abstract action dimensions and averaged over the batch. The K samples go through g only, in one batch.
+        With ``lift_to="abstract"`` the acting policy's samples are detached (only pi_bar learns from it).
+
+        :param states: s (detached), the input of g
+        :param actor_features: the acting policy's input (detached shared features, or its own encoder's)
+        :param abstract_states: f(s) (detached), the input of pi_bar
+        """
+        n_samples = self.lifting_samples
+        mean, log_std = actor_distribution_from_features(self.actor, actor_features)
+        actions = sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
+        if self.lift_to == "abstract":
+            actions = actions.detach()
+        lifted = self.homomorphism.encode_action(states.expand(n_samples, *states.shape), actions)  # (K, B, |A_bar|)
+        abstract_mean, abstract_log_std = actor_distribution_from_features(self.abstract_actor, abstract_states)
+        abstract_actions = sample_squashed(abstract_mean, abstract_log_std, n_samples)
+        mean_error = (lifted.mean(dim=0) - abstract_actions.mean(dim=0)).pow(2)
+        std_error = (lifted.std(dim=0) - abstract_actions.std(dim=0)).pow(2)
+        return (mean_error + std_error).sum(dim=1).mean()
+
+    def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
+        """
+        SAC loss of the acting policy, stochastic HPG (abstract SAC) loss of pi_bar, lifting loss, and the
+        temperature losses, on detached states (their gradients never reach the encoder, critics, f or g
+        through an optimiser step).
+        """
+        states = batch.features.detach()
+        with th.no_grad():
+            abstract_states = self.homomorphism.encode_state(states)
+        actor_features = self.policy.actor_features(batch.observations, batch.features)
+        mean, log_std = actor_distribution_from_features(self.actor, actor_features)
+        actions_pi, log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std)
+        log_prob = log_prob.reshape(-1, 1)
+        q_pi = th.cat(self.policy.q_values(self.critic, states, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
+        actor_loss = (self._ent_coef() * log_prob - q_pi).mean()
+
+        abstract_actions_pi, abstract_log_prob = self.abstract_actor.action_log_prob(abstract_states)
+        abstract_log_prob = abstract_log_prob.reshape(-1, 1)
+        abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1).min(
+            dim=1, keepdim=True
+        )[0]
+        abstract_actor_loss = (self._abstract_ent_coef() * abstract_log_prob - abstract_q_pi).mean()
+
+        losses = dict(
+            actor_loss=actor_loss,
+            abstract_actor_loss=abstract_actor_loss,
+            lifting_loss=self._lifting_loss(states, actor_features, abstract_states),
+            entropy=-log_prob.mean().detach(),
+            abstract_entropy=-abstract_log_prob.mean().detach(),
+        )
+        if self.ent_coef_optimizer is not None:
+            losses["ent_coef_loss"] = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
+        if self.abstract_ent_coef_optimizer is not None:
+            losses["abstract_ent_coef_loss"] = -(
+                self.log_abstract_ent_coef * (abstract_log_prob.detach() + self.abstract_target_entropy)
+            ).mean()
+        return losses
+
+    def _update_actors(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> None:
+        """One step of both actors (SAC + HPG + lifting losses) and of the temperatures."""
+        losses = self._actor_losses(batch)
+        policy_loss = losses["abstract_actor_loss"] + self.lifting_coef * losses["lifting_loss"]
+        if self.hpg_update == "sum":
+            policy_loss = policy_loss + losses["actor_loss"]
+        temperature_loss = sum(losses[key] for key in ["ent_coef_loss", "abstract_ent_coef_loss"] if key in losses)
+        optimizers = [self.actor.optimizer, self.abstract_actor.optimizer, *self._temperature_optimizers()]
+        for optimizer in optimizers:
+            optimizer.zero_grad(set_to_none=True)
+        (policy_loss + temperature_loss).backward()
+        for optimizer in optimizers:
+            optimizer.step()
+        for key, value in losses.items():
+            logs[key].append(value.item())
+        logs["ent_coef"].append(self._ent_coef().item())
+        logs["abstract_ent_coef"].append(self._abstract_ent_coef().item())
+
+    def learn(
+        self: SelfHomomorphicSAC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "HomomorphicSAC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfHomomorphicSAC:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            *self._excluded_homomorphic_save_params(),
+            "abstract_actor",
+            "abstract_actor_target",
+            "log_abstract_ent_coef",
+            "abstract_ent_coef_optimizer",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        state_dicts = [*state_dicts, *self._homomorphic_state_dicts(), "abstract_actor.optimizer"]
+        if self.abstract_ent_coef_optimizer is not None:
+            state_dicts.append("abstract_ent_coef_optimizer")
+            tensors = [*tensors, "log_abstract_ent_coef"]
+        return state_dicts, tensors
+
+    def _temperature_summary(self) -> dict[str, float]:
+        return {
+            "ent_coef": float(self._ent_coef().item()),
+            "abstract_ent_coef": float(np.mean(self._abstract_ent_coef().item())),
+        }

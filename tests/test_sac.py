@@ -1,0 +1,282 @@
+"""Behaviour of HomomorphicSAC: gradient routing, lifting reaching the acting policy, save/load, errors."""
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from test_td3 import DictObsEnv, FloatImageEnv, changed, grads_nonzero, params, zero_grads
+from toy_envs import PointImageEnv
+
+from sb3_hpg import HomomorphicSAC
+
+SMALL_MLP = dict(net_arch=[32, 32], homomorphism_net_arch=[32], abstract_state_dim=8)
+SMALL_CNN = dict(SMALL_MLP, features_extractor_kwargs=dict(features_dim=16))
+
+
+def make_model(pixels: bool = True, n_steps: int = 3, learning_starts: int = 64, **kwargs) -> HomomorphicSAC:
+    env = PointImageEnv(size=16, max_steps=20) if pixels else gym.make("Pendulum-v1")
+    policy_kwargs = dict(SMALL_CNN if pixels else SMALL_MLP, **kwargs.pop("policy_kwargs", {}))
+    kwargs.setdefault("lifting_samples", 16)
+    return HomomorphicSAC(
+        "CnnPolicy" if pixels else "MlpPolicy",
+        env,
+        n_steps=n_steps,
+        learning_starts=learning_starts,
+        batch_size=16,
+        buffer_size=500,
+        policy_kwargs=policy_kwargs,
+        seed=0,
+        **kwargs,
+    )
+
+
+def filled(model: HomomorphicSAC, steps: int = 100) -> HomomorphicSAC:
+    model.learning_starts = steps + 1
+    model.learn(steps)
+    return model
+
+
+def actor_head(policy) -> th.nn.Module:
+    """The acting policy without the (critic-trained) shared encoder."""
+    return th.nn.ModuleList([policy.actor.latent_pi, policy.actor.mu, policy.actor.log_std])
+
+
+@pytest.fixture(scope="module")
+def pixel_model() -> HomomorphicSAC:
+    return filled(make_model(pixels=True))
+
+
+def test_layout(pixel_model: HomomorphicSAC) -> None:
+    policy = pixel_model.policy
+    assert policy.actor.features_extractor is policy.critic.features_extractor
+    assert policy.critic_target.features_extractor is not policy.critic.features_extractor
+    assert policy.abstract_actor.action_space.shape == (2,)
+    assert policy.abstract_actor.observation_space.shape == (8,)
+    actor_optimised = {p for group in policy.actor.optimizer.param_groups for p in group["params"]}
+    assert not actor_optimised & set(policy.critic.features_extractor.parameters())
+    covered = set(pixel_model._target_parameters)
+    for module in [policy.critic_target, policy.abstract_critic_target, policy.abstract_actor_target]:
+        assert set(module.parameters()) <= covered
+
+
+def test_critic_side_gradient_routing(pixel_model: HomomorphicSAC) -> None:
+    policy = pixel_model.policy
+    zero_grads(pixel_model)
+    losses = pixel_model._critic_losses(pixel_model._sample_encoded_batch(16))
+    losses.abstract_critic.backward()
+    assert grads_nonzero(policy.abstract_critic)
+    for module in [
+        policy.critic.features_extractor,
+        policy.homomorphism,
+        policy.critic,
+        policy.actor,
+        policy.abstract_actor,
+    ]:
+        assert not grads_nonzero(module)
+    zero_grads(pixel_model)
+    losses = pixel_model._critic_losses(pixel_model._sample_encoded_batch(16))
+    losses.homomorphism.backward()
+    hom = policy.homomorphism
+    for module in [
+        hom.state_encoder,
+        hom.action_encoder,
+        hom.transition_model,
+        hom.reward_model,
+        policy.critic.features_extractor,
+    ]:
+        assert grads_nonzero(module)
+    for module in [policy.abstract_critic, actor_head(policy), policy.abstract_actor]:
+        assert not grads_nonzero(module)
+
+
+def lifting_grads(model: HomomorphicSAC) -> tuple[bool, bool]:
+    zero_grads(model)
+    batch = model._sample_encoded_batch(16)
+    states = batch.features.detach()
+    abstract_states = model.homomorphism.encode_state(states).detach()
+    model._lifting_loss(
+        states, model.policy.actor_features(batch.observations, batch.features), abstract_states
+    ).backward()
+    return grads_nonzero(actor_head(model.policy)), grads_nonzero(model.policy.abstract_actor)
+
+
+def test_lifting_loss_reaches_both_policies_by_default(pixel_model: HomomorphicSAC) -> None:
+    assert pixel_model.lift_to == "both"
+    assert lifting_grads(pixel_model) == (True, True)
+    one_sided = copy.deepcopy(pixel_model)
+    one_sided.lift_to = "abstract"
+    assert lifting_grads(one_sided) == (False, True)
+
+
+@pytest.mark.parametrize("lift_to", ["both", "abstract"])
+def test_actor_update_moves_the_acting_policy_through_lifting_only_when_asked(
+    pixel_model: HomomorphicSAC, lift_to: str
+) -> None:
+    """With the SAC actor loss switched off, only the lifting loss can move the acting policy."""
+    model = copy.deepcopy(pixel_model)
+    model.lift_to = lift_to
+    model.hpg_update = "hpg_only"
+    policy = model.policy
+    frozen = [
+        policy.critic,
+        policy.critic_target,
+        policy.homomorphism,
+        policy.abstract_critic,
+        policy.abstract_actor_target,
+    ]
+    before = [params(m) for m in frozen]
+    actor_before, abstract_before = params(policy.actor), params(policy.abstract_actor)
+    model._update_actors(model._sample_encoded_batch(16), model._new_logs())
+    assert changed(actor_before, policy.actor) == (lift_to == "both")
+    assert changed(abstract_before, policy.abstract_actor)
+    for b, module in zip(before, frozen, strict=True):
+        assert not changed(b, module)
+
+
+def test_lifted_and_abstract_moments_converge_on_a_fixed_batch(pixel_model: HomomorphicSAC) -> None:
+    model = copy.deepcopy(pixel_model)
+    model.lifting_samples = 256
+    th.manual_seed(0)
+    batch = model._sample_encoded_batch(16)
+    states = batch.features.detach()
+    abstract_states = model.homomorphism.encode_state(states).detach()
+    actor_features = states
+    optimizer = th.optim.Adam([*model.actor.parameters(), *model.abstract_actor.parameters()], lr=3e-3)
+
+    def moments() -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        with th.no_grad():
+            from sb3_hpg.sac.policies import actor_distribution_from_features, sample_squashed
+
+            mean, log_std = actor_distribution_from_features(model.actor, actor_features)
+            lifted = model.homomorphism.encode_action(
+                states.expand(4096, *states.shape), sample_squashed(mean, log_std, 4096)
+            )
+            a_mean, a_log_std = actor_distribution_from_features(model.abstract_actor, abstract_states)
+            abstract = sample_squashed(a_mean, a_log_std, 4096)
+        return lifted.mean(0), lifted.std(0), abstract.mean(0), abstract.std(0)
+
+    lm, ls, am, as_ = moments()
+    initial = ((lm - am).pow(2) + (ls - as_).pow(2)).sum(1).mean().item()
+    for _ in range(300):
+        optimizer.zero_grad()
+        model._lifting_loss(states, actor_features, abstract_states).backward()
+        optimizer.step()
+    lm, ls, am, as_ = moments()
+    final = ((lm - am).pow(2) + (ls - as_).pow(2)).sum(1).mean().item()
+    assert final < 0.1 * initial and final < 1e-2, (initial, final)
+
+
+@pytest.mark.parametrize("pixels", [True, False])
+def test_trains_and_logs(pixels: bool) -> None:
+    model = make_model(pixels=pixels, learning_starts=50, abstract_ent_coef="auto")
+    model.learn(300)
+    logged = model.logger.name_to_value
+    for key in [
+        "train/critic_loss",
+        "train/abstract_critic_loss",
+        "train/actor_loss",
+        "train/abstract_actor_loss",
+        "train/lifting_loss",
+        "train/lax_bisimulation_loss",
+        "train/transition_loss",
+        "train/reward_loss",
+        "train/value_equivalence_error",
+        "train/entropy",
+        "train/abstract_entropy",
+        "train/ent_coef",
+        "train/abstract_ent_coef",
+        "train/ent_coef_loss",
+        "train/abstract_ent_coef_loss",
+    ]:
+        assert key in logged and np.isfinite(logged[key]), key
+
+
+def test_action_collapse_smaller_abstract_action() -> None:
+    """|A| = 2 -> |A_bar| = 1: g, pi_bar and Q_bar work in the collapsed abstract action space."""
+    model = make_model(pixels=True, policy_kwargs=dict(abstract_action_dim=1), learning_starts=30)
+    assert model.policy.homomorphism.abstract_action_dim == 1
+    model.learn(80)
+    assert np.isfinite(model.logger.name_to_value["train/lifting_loss"])
+
+
+def test_targets_move_only_by_polyak() -> None:
+    tau = 0.3
+    model = filled(make_model(pixels=True, tau=tau, target_update_interval=2))
+    target_before = [t.detach().clone() for t in model._target_parameters]
+    model.train(gradient_steps=1, batch_size=16)
+    assert all(th.equal(b, t) for b, t in zip(target_before, model._target_parameters, strict=True))
+    model.train(gradient_steps=1, batch_size=16)
+    for b, o, t in zip(target_before, model._online_parameters, model._target_parameters, strict=True):
+        assert th.allclose(t, (1 - tau) * b + tau * o.detach(), atol=1e-6)
+
+
+def test_zero_learning_rate_freezes_every_network() -> None:
+    model = filled(make_model(pixels=True, tau=0.0, learning_rate=0.0, policy_delay=1, ent_coef_learning_rate=None))
+    before = {name: p.detach().clone() for name, p in model.policy.named_parameters()}
+    log_alpha = model.log_ent_coef.detach().clone()
+    model.train(gradient_steps=3, batch_size=16)
+    for name, p in model.policy.named_parameters():
+        assert th.equal(before[name], p), name
+    assert th.equal(log_alpha, model.log_ent_coef.detach())
+
+
+def test_save_load_round_trip(tmp_path) -> None:
+    model = make_model(pixels=True, learning_starts=40, abstract_ent_coef="auto_0.1")
+    model.learn(120)
+    observations = np.stack([model.env.observation_space.sample() for _ in range(5)])
+    actions = model.predict(observations, deterministic=True)[0]
+    model.save(tmp_path / "model.zip")
+    loaded = HomomorphicSAC.load(tmp_path / "model.zip", env=PointImageEnv(size=16, max_steps=20))
+    np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
+    for (name, p), (_, lp) in zip(model.policy.state_dict().items(), loaded.policy.state_dict().items(), strict=True):
+        assert th.equal(p, lp), name
+    for attr in [
+        "actor.optimizer",
+        "critic.optimizer",
+        "abstract_actor.optimizer",
+        "homomorphism.optimizer",
+        "abstract_critic.optimizer",
+        "ent_coef_optimizer",
+        "abstract_ent_coef_optimizer",
+    ]:
+        obj, loaded_obj = model, loaded
+        for part in attr.split("."):
+            obj, loaded_obj = getattr(obj, part), getattr(loaded_obj, part)
+        assert str(obj.state_dict()) == str(loaded_obj.state_dict()), attr
+    assert th.equal(model.log_ent_coef, loaded.log_ent_coef)
+    assert th.equal(model.log_abstract_ent_coef, loaded.log_abstract_ent_coef)
+    assert loaded.abstract_actor is loaded.policy.abstract_actor
+    assert loaded.lift_to == "both" and loaded.lifting_samples == 16
+    loaded.learn(40, reset_num_timesteps=False)
+
+
+def test_cnn_policy_defaults_just_work() -> None:
+    model = HomomorphicSAC(
+        "CnnPolicy", PointImageEnv(size=84, max_steps=10), buffer_size=100, learning_starts=20, batch_size=8
+    )
+    model.learn(24)
+    assert model.policy.critic.features_extractor.features_dim == 50
+    assert model._n_updates > 0
+
+
+def test_bad_input_errors() -> None:
+    with pytest.raises(ValueError, match="continuous"):
+        HomomorphicSAC("MlpPolicy", "CartPole-v1")
+    with pytest.raises(ValueError, match="Dict observation"):
+        HomomorphicSAC("MlpPolicy", DictObsEnv())
+    with pytest.raises(ValueError, match="uint8"):
+        HomomorphicSAC("CnnPolicy", FloatImageEnv())
+    with pytest.raises(ValueError, match="lift_to"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lift_to="actual")
+    with pytest.raises(ValueError, match="Inconsistent"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lift_to="abstract", hpg_update="hpg_only")
+    with pytest.raises(ValueError, match="lifting_samples"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lifting_samples=1)
+    with pytest.raises(ValueError, match="abstract_ent_coef"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_ent_coef="auto_x")
+    with pytest.raises(ValueError, match="gSDE"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", use_sde=True)
+    with pytest.raises(ValueError, match="n_steps"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", n_steps=0)
