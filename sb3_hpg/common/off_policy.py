@@ -11,6 +11,7 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
+from torch.profiler import record_function
 
 from sb3_hpg.common.augmentation import random_shift
 from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
@@ -218,18 +219,21 @@ class HomomorphicOffPolicyMixin:
 
     def _sample_encoded_batch(self, batch_size: int) -> EncodedBatch:
         """Sample, augment (DrQ random shift, every image independently) and encode a batch."""
-        data: HomomorphicReplayBufferSamples = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[attr-defined]
+        with record_function("dhpg/sample"):
+            data: HomomorphicReplayBufferSamples = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[attr-defined]
         observations, next_observations = data.observations, data.next_observations
         one_step_next_observations = data.one_step_next_observations
         same_next = self.n_steps == 1
         if self.augment_images:
-            observations = random_shift(observations, self.augmentation_pad)
-            next_observations = random_shift(next_observations, self.augmentation_pad)
-            one_step_next_observations = (
-                next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
-            )
-        features = self.policy.critic_features(observations)
-        with th.no_grad():
+            with record_function("dhpg/augment"):
+                observations = random_shift(observations, self.augmentation_pad)
+                next_observations = random_shift(next_observations, self.augmentation_pad)
+                one_step_next_observations = (
+                    next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
+                )
+        with record_function("dhpg/encoder_forward"):
+            features = self.policy.critic_features(observations)
+        with th.no_grad(), record_function("dhpg/target_encoder_forward"):
             if same_next:
                 next_features = one_step_next_features = self.policy.critic_target_features(next_observations)
             else:
@@ -251,6 +255,10 @@ class HomomorphicOffPolicyMixin:
 
     def _homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
         """L_lax + L_h on the 1-step transition; returns the parts and their weighted sum."""
+        with record_function("dhpg/homomorphism_losses"):
+            return self._weighted_homomorphism_losses(batch)
+
+    def _weighted_homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
         losses = self.homomorphism.losses(
             batch.features,
             batch.actions,
@@ -275,9 +283,11 @@ class HomomorphicOffPolicyMixin:
         optimizers = [self.policy.critic.optimizer, *self._homomorphic_optimizers()]
         for optimizer in optimizers:
             optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        for optimizer in optimizers:
-            optimizer.step()
+        with record_function("dhpg/critic_backward"):
+            loss.backward()
+        with record_function("dhpg/critic_optimizer_step"):
+            for optimizer in optimizers:
+                optimizer.step()
 
     @staticmethod
     def _td_loss(current_q_values: tuple[th.Tensor, ...], target_q_values: th.Tensor) -> th.Tensor:
@@ -295,7 +305,8 @@ class HomomorphicOffPolicyMixin:
         return error.item(), (error / q_range).item()
 
     def _polyak_update_targets(self) -> None:
-        polyak_update(self._online_parameters, self._target_parameters, self.tau)
+        with record_function("dhpg/polyak"):
+            polyak_update(self._online_parameters, self._target_parameters, self.tau)
 
     def _log_critic_losses(self, losses: CriticLosses, logs: dict[str, list[float]]) -> None:
         error, normalised_error = self._value_equivalence(losses.q_values, losses.abstract_q_values)

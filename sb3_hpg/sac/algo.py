@@ -2,7 +2,6 @@
 
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -10,6 +9,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, polyak_update, update_learning_rate
+from torch.profiler import record_function
 
 from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
 from sb3_hpg.sac.policies import (
@@ -310,12 +310,14 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self._sample_encoded_batch(batch_size)
-            losses = self._critic_losses(batch)
+            with record_function("dhpg/critic_losses"):
+                losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
 
             if self._n_updates % self.policy_delay == 0:
-                self._update_actors(batch, logs)
+                with record_function("dhpg/actor_update"):
+                    self._update_actors(batch, logs)
             if self._n_updates % self.target_update_interval == 0:
                 self._polyak_update_targets()
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
@@ -382,6 +384,12 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         std_error = (lifted.std(dim=0) - abstract_actions.std(dim=0)).pow(2)
         return (mean_error + std_error).sum(dim=1).mean()
 
+    def _timed_lifting_loss(
+        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
+    ) -> th.Tensor:
+        with record_function("dhpg/lifting_loss"):
+            return self._lifting_loss(states, actor_features, abstract_states)
+
     def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
         """
         SAC loss of the acting policy, stochastic HPG (abstract SAC) loss of pi_bar, lifting loss, and the
@@ -408,7 +416,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         losses = dict(
             actor_loss=actor_loss,
             abstract_actor_loss=abstract_actor_loss,
-            lifting_loss=self._lifting_loss(states, actor_features, abstract_states),
+            lifting_loss=self._timed_lifting_loss(states, actor_features, abstract_states),
             entropy=-log_prob.mean().detach(),
             abstract_entropy=-abstract_log_prob.mean().detach(),
         )
@@ -473,9 +481,3 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             state_dicts.append("abstract_ent_coef_optimizer")
             tensors = [*tensors, "log_abstract_ent_coef"]
         return state_dicts, tensors
-
-    def _temperature_summary(self) -> dict[str, float]:
-        return {
-            "ent_coef": float(self._ent_coef().item()),
-            "abstract_ent_coef": float(np.mean(self._abstract_ent_coef().item())),
-        }

@@ -11,6 +11,7 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
+from torch.profiler import record_function
 
 from sb3_hpg.common.noise import LinearNormalActionNoise
 from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
@@ -205,12 +206,14 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self._sample_encoded_batch(batch_size)
-            losses = self._critic_losses(batch)
+            with record_function("dhpg/critic_losses"):
+                losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
 
             if self._n_updates % self.policy_delay == 0:
-                self._update_actor(batch, logs)
+                with record_function("dhpg/actor_update"):
+                    self._update_actor(batch, logs)
                 self._polyak_update_targets()
                 polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
