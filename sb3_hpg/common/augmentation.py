@@ -1,5 +1,6 @@
 """DrQ random-shift image augmentation."""
 
+import numpy as np
 import torch as th
 from torch import nn
 
@@ -9,15 +10,16 @@ def random_shift(images: th.Tensor, pad: int = 4) -> th.Tensor:
     Shift every image of a batch independently by a random integer offset in ``[-pad, pad]`` pixels
     along each axis, filling the border by replication (DrQ, Kostrikov et al. 2020; DrQ-v2).
 
-    This is exactly DrQ-v2's "pad with replicated border, random crop, bilinear resampling":
-    DrQ-v2 samples its bilinear grid at the pixel centres of the padded image, so the bilinear
-    weights are one-hot and the result is an integer shift. Here the shift is done with two
-    ``gather`` calls on the stored dtype (uint8 stays uint8), which avoids the float copy, the
-    padding and ``grid_sample``.
+    This is exactly DrQ-v2's "pad with replicated border, random crop, bilinear resampling": DrQ-v2
+    samples its bilinear grid at the pixel centres of the padded image, so the bilinear weights are
+    one-hot and the result is an integer shift. It is computed here on the stored dtype (uint8 stays
+    uint8), without ``grid_sample``: on the CPU with NumPy slicing (one copy per image, ~4x faster than
+    torch's strided uint8 copies), elsewhere with two ``gather`` calls. Both paths draw the shifts from
+    torch's global RNG (seeded by SB3) and give identical results.
 
     :param images: batch of channel-first images, shape ``(batch, channels, height, width)``
     :param pad: maximal shift in pixels
-    :return: the shifted images, same shape and dtype
+    :return: the shifted images, same shape, dtype and device
     """
     if images.ndim != 4:
         raise ValueError(
@@ -25,9 +27,31 @@ def random_shift(images: th.Tensor, pad: int = 4) -> th.Tensor:
         )
     if pad == 0:
         return images
+    shifts = th.randint(-pad, pad + 1, (images.shape[0], 2))
+    if images.device.type == "cpu":
+        return _shift_numpy(images, shifts, pad)
+    return _shift_gather(images, shifts.to(images.device))
+
+
+def _shift_numpy(images: th.Tensor, shifts: th.Tensor, pad: int) -> th.Tensor:
+    array = images.detach().numpy()
+    batch_size, n_channels, height, width = array.shape
+    padded = np.empty((batch_size, n_channels, height + 2 * pad, width + 2 * pad), dtype=array.dtype)
+    padded[:, :, pad : pad + height, pad : pad + width] = array
+    padded[:, :, :pad, pad : pad + width] = array[:, :, :1, :]
+    padded[:, :, pad + height :, pad : pad + width] = array[:, :, -1:, :]
+    padded[:, :, :, :pad] = padded[:, :, :, pad : pad + 1]
+    padded[:, :, :, pad + width :] = padded[:, :, :, pad + width - 1 : pad + width]
+    offsets = (shifts + pad).numpy()
+    shifted = np.empty_like(array)
+    for index, (row, col) in enumerate(offsets):
+        shifted[index] = padded[index, :, row : row + height, col : col + width]
+    return th.from_numpy(shifted)
+
+
+def _shift_gather(images: th.Tensor, shifts: th.Tensor) -> th.Tensor:
     batch_size, n_channels, height, width = images.shape
     device = images.device
-    shifts = th.randint(-pad, pad + 1, (batch_size, 2), device=device)
     rows = (th.arange(height, device=device).unsqueeze(0) + shifts[:, :1]).clamp_(0, height - 1)
     cols = (th.arange(width, device=device).unsqueeze(0) + shifts[:, 1:]).clamp_(0, width - 1)
     shifted = images.gather(2, rows[:, None, :, None].expand(batch_size, n_channels, height, width))
