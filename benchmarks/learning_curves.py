@@ -1,0 +1,170 @@
+"""
+Learning curves of DHPG against its SB3 baselines on the same task, seeds, steps and shared settings.
+
+    python benchmarks/learning_curves.py --env DMC-cartpole-swingup-v0 --algos hpg_td3 td3 --seeds 0 1 2 --steps 30000
+    python benchmarks/learning_curves.py --env MountainCar3D-v0 --algos hpg_sac hpg_sac_abstract sac --seeds 0 1 2 3 4
+
+Runs go two at a time (one torch thread each). Writes ``benchmarks/results/<name>.json`` (every evaluation of
+every run) and ``<name>.png`` (mean and 95% bootstrap CI over seeds), prints the final returns with the
+IQM over seeds and its 95% CI (rliable).
+"""
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from common import RESULTS, machine
+
+# Shared settings of every algorithm (state observations, short CPU budgets): one place, so that the
+# comparison differs only by the algorithm.
+SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, tau=0.01, n_steps=3, learning_starts=1000)
+NET = dict(net_arch=[256, 256])
+
+
+def algo_spec(name: str, steps: int) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """(class name, constructor kwargs, policy kwargs) of a named algorithm configuration."""
+    noise_steps = max(steps // 2, 1)
+    if name in ("hpg_td3", "td3"):
+        kwargs = dict(SHARED, policy_delay=2, target_noise_clip=0.3)
+        if name == "hpg_td3":
+            return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), NET
+        return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), NET
+    if name.startswith("hpg_sac") or name == "sac":
+        kwargs = dict(SHARED, ent_coef="auto_0.01", target_update_interval=2)
+        if name == "sac":
+            return "SAC", kwargs, NET
+        kwargs.update(policy_delay=2)
+        variants = {
+            "hpg_sac": dict(lift_to="both"),
+            "hpg_sac_abstract": dict(lift_to="abstract"),
+            "hpg_sac_hpg_only": dict(hpg_update="hpg_only"),
+        }
+        policy_kwargs = dict(NET)
+        if name == "hpg_sac_collapse":  # 1-d abstract action (3D mountain car "action collapse")
+            variants[name] = dict(lift_to="both")
+            policy_kwargs["abstract_action_dim"] = 1
+        return "HomomorphicSAC", dict(kwargs, **variants[name]), policy_kwargs
+    raise ValueError(f"unknown algorithm configuration {name!r}")
+
+
+def run(job: tuple[str, str, int, int, int, int]) -> dict[str, Any]:
+    env_id, algo, seed, steps, eval_freq, eval_episodes = job
+    import torch as th
+
+    th.set_num_threads(1)
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import hpg_envs  # noqa: F401
+    import sb3_hpg
+    from sb3_hpg import LinearNormalActionNoise
+
+    class_name, kwargs, policy_kwargs = algo_spec(algo, steps)
+    cls = getattr(sb3_hpg, class_name, None) or getattr(sb3, class_name)
+    env = make_vec_env(env_id, n_envs=1, seed=seed)
+    eval_env = make_vec_env(env_id, n_envs=1, seed=seed + 10_000)
+    if isinstance(kwargs.get("action_noise"), tuple):
+        kwargs["action_noise"] = LinearNormalActionNoise(
+            np.zeros(env.action_space.shape), 1.0, 0.1, kwargs["action_noise"][1]
+        )
+    model = cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, **kwargs)
+    callback = EvalCallback(eval_env, eval_freq=eval_freq, n_eval_episodes=eval_episodes, deterministic=True, verbose=0)
+    start = time.time()
+    model.learn(steps, callback=callback)
+    logged = {k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
+    return dict(
+        env=env_id,
+        algo=algo,
+        seed=seed,
+        timesteps=[int(t) for t in callback.evaluations_timesteps],
+        returns=[float(np.mean(r)) for r in callback.evaluations_results],
+        seconds=time.time() - start,
+        last_train_logs=logged,
+    )
+
+
+def iqm_with_ci(values: np.ndarray) -> tuple[float, float, float]:
+    """IQM over seeds and its 95% stratified-bootstrap CI (rliable), for one task."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    scores = {"x": values.reshape(-1, 1)}
+    point, interval = rly.get_interval_estimates(scores, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=2000)
+    return float(point["x"][0]), float(interval["x"][0][0]), float(interval["x"][1][0])
+
+
+def plot(runs: list[dict[str, Any]], title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for algo in dict.fromkeys(r["algo"] for r in runs):
+        curves = [r for r in runs if r["algo"] == algo]
+        length = min(len(r["returns"]) for r in curves)
+        steps = np.array(curves[0]["timesteps"][:length])
+        returns = np.array([r["returns"][:length] for r in curves])
+        mean = returns.mean(axis=0)
+        rng = np.random.default_rng(0)
+        boot = np.stack([returns[rng.integers(0, len(returns), len(returns))].mean(axis=0) for _ in range(1000)])
+        low, high = np.percentile(boot, [2.5, 97.5], axis=0)
+        ax.plot(steps, mean, label=f"{algo} ({len(curves)} seeds)")
+        ax.fill_between(steps, low, high, alpha=0.2)
+    ax.set(xlabel="agent steps", ylabel="evaluation return", title=title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="DMC-cartpole-swingup-v0")
+    parser.add_argument("--algos", nargs="+", default=["hpg_td3", "td3"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=30_000)
+    parser.add_argument("--eval-freq", type=int, default=2_500)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--name", default=None, help="result file stem (default: learning_<env>_<algos>)")
+    args = parser.parse_args()
+    name = args.name or f"learning_{args.env}_{'_'.join(args.algos)}"
+
+    jobs = [
+        (args.env, algo, seed, args.steps, args.eval_freq, args.eval_episodes)
+        for seed in args.seeds
+        for algo in args.algos
+    ]
+    print(f"{len(jobs)} runs of {args.steps} steps on {args.env}, {args.workers} at a time")
+    runs = []
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        for result in pool.imap_unordered(run, jobs):
+            runs.append(result)
+            print(
+                f"  {result['algo']:>18} seed {result['seed']}: final {result['returns'][-1]:8.1f} "
+                f"(best {max(result['returns']):8.1f}) in {result['seconds'] / 60:.1f} min",
+                flush=True,
+            )
+    runs.sort(key=lambda r: (args.algos.index(r["algo"]), r["seed"]))
+    summary = {}
+    print(f"\n{'algo':>18} {'final mean':>11} {'IQM':>8} {'95% CI':>18}")
+    for algo in args.algos:
+        finals = np.array([r["returns"][-1] for r in runs if r["algo"] == algo])
+        iqm, low, high = iqm_with_ci(finals)
+        summary[algo] = dict(final_returns=finals.tolist(), final_mean=float(finals.mean()), iqm=iqm, ci95=[low, high])
+        print(f"{algo:>18} {finals.mean():>11.1f} {iqm:>8.1f} [{low:7.1f}, {high:7.1f}]")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    data = dict(machine=machine(), args=vars(args), shared_settings=SHARED, summary=summary, runs=runs)
+    (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=2))
+    plot(runs, f"{args.env}: {args.steps} steps, seeds {args.seeds}", RESULTS / f"{name}.png")
+    print(f"\nwritten {RESULTS / (name + '.json')} and {RESULTS / (name + '.png')}")
+
+
+if __name__ == "__main__":
+    main()
