@@ -1,0 +1,1 @@
+"""rl-zoo3 integration: the ``sb3-hpg`` command line (train / enjoy / record-video / optimize / plot)."""
