@@ -466,7 +466,9 @@ def test_sb3_td3_learns_and_save_load(policy, tmp_path):
     )
     model.learn(250)
     assert model._n_updates > 0
-    assert isinstance(model.replay_buffer, NStepFrameStackReplayBuffer)
+    assert isinstance(model.replay_buffer, NStepFrameStackReplayBuffer) and isinstance(
+        model.replay_buffer, ReplayBuffer
+    )
     assert isinstance(model.replay_buffer.sample(8), HomomorphicReplayBufferSamples)
     path = tmp_path / "buffer.pkl"
     model.save_replay_buffer(path)
@@ -590,3 +592,32 @@ def test_memory_warning_and_error(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         NStepFrameStackReplayBuffer(100, space, act, device="cpu")  # fits: no warning
+
+
+@pytest.mark.parametrize("storage", ["contiguous", "chunks"])
+def test_sampled_batches_are_never_overwritten(storage):
+    """Output arrays are recycled only once nothing refers to them: a batch (or a view of it) that is kept stays intact."""
+    streams = Streams(1, pixels=True, seed=4)
+    buffer = NStepFrameStackReplayBuffer(
+        50, streams.observation_space, streams.action_space, "cpu", n_steps=3, storage=storage, frame_capacity=150
+    )
+    for _ in range(50):
+        streams.step(buffer)
+    kept = [buffer.sample(16) for _ in range(4)]
+    copies = [[x.clone() for x in batch] for batch in kept]
+    view = kept[0].next_observations[:, :3]
+    view_copy = view.clone()
+    del kept[0]
+    for _ in range(20):
+        buffer.sample(16)
+    for batch, batch_copy in zip(kept, copies[1:], strict=True):
+        for x, y in zip(batch, batch_copy, strict=True):
+            assert th.equal(x, y)
+    assert th.equal(view, view_copy)
+    assert len(buffer._out_pool) <= buffer._OUT_POOL_SIZE
+    # once released, the arrays are reused
+    del kept, view
+    pool_ids = {id(a) for a in buffer._out_pool}
+    batch = buffer.sample(16)
+    assert batch.observations.numpy().base is not None or id(batch.observations.numpy()) in pool_ids
+    assert any(np.shares_memory(batch.observations.numpy(), a) for a in buffer._out_pool)

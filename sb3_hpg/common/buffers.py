@@ -106,6 +106,7 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     """
 
     frame_pos: np.ndarray
+    _OUT_POOL_SIZE = 9  # three observation batches a sample, two or three samples alive at once
 
     def __init__(
         self,
@@ -268,6 +269,8 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
         n_chunks = -(-n_frames // self._chunk_frames)
         self._chunk_ready = np.zeros(n_chunks, dtype=bool)
         self._frames: np.ndarray | None = None
+        self._out_pool: list[np.ndarray] = []  # recycled output arrays, see _output_array()
+        self._out_pool_refs: list[int] = []
         self._segments: list[np.ndarray | None] | None = None
         if self.storage in ("auto", "contiguous") and hasattr(mmap, "MAP_PRIVATE"):
             flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | (_MAP_NORESERVE or 0)
@@ -377,19 +380,48 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
         :return: the observations, shape (batch, *obs_shape)
         """
         flat = env_indices[:, None] * self.frame_capacity + frame_ids % self.frame_capacity
+        out = self._output_array(len(env_indices))
+        out_flat = out.reshape(-1, *self.frame_shape)
         if self._frames is not None:
-            out = self._frames[flat]
+            # one gather into a warm output; "clip" avoids np.take's buffered (slow) "raise" mode with out=, and
+            # the indices are in range by construction
+            np.take(self._frames, flat.ravel(), axis=0, out=out_flat, mode="clip")
         else:
             assert self._segments is not None
-            out = np.empty((*flat.shape, *self.frame_shape), dtype=self.obs_dtype)
-            out_flat = out.reshape(-1, *self.frame_shape)
             chunk, off = np.divmod(flat.ravel(), self._chunk_frames)
             order = np.argsort(chunk, kind="stable")
             sorted_chunk = chunk[order]
             bounds = np.flatnonzero(np.diff(sorted_chunk)) + 1
             for rows in np.split(order, bounds):
                 out_flat[rows] = self._segments[chunk[rows[0]]][off[rows]]  # type: ignore[index]
-        return out.reshape(len(env_indices), *self.obs_shape)
+        return out
+
+    def _output_array(self, batch_size: int) -> np.ndarray:
+        """
+        An array for a gathered batch of observations, recycled from earlier samples when nothing refers to it
+        any more (the tensors returned by ``as_tensor``/``from_numpy`` keep their array alive). Writing into
+        warm memory instead of fresh pages makes the gather about twice as fast.
+
+        :param batch_size: number of observations
+        :return: an array of shape ``(batch_size, *obs_shape)``
+        """
+        shape = (batch_size, *self.obs_shape)
+        pool = self._out_pool
+        free = [i for i in range(len(pool)) if self._refcount(i) <= self._out_pool_refs[i]]
+        for i in free:
+            if pool[i].shape == shape:
+                return pool[i]
+        if len(pool) >= self._OUT_POOL_SIZE:
+            if not free:
+                return np.empty(shape, dtype=self.obs_dtype)  # every pooled array is in use: not pooled
+            del pool[free[0]], self._out_pool_refs[free[0]]
+        pool.append(np.empty(shape, dtype=self.obs_dtype))
+        # references of a free array, counted the same way (before any local name is bound to it)
+        self._out_pool_refs.append(self._refcount(len(pool) - 1))
+        return pool[-1]
+
+    def _refcount(self, i: int) -> int:
+        return sys.getrefcount(self._out_pool[i])
 
     @property
     def nbytes_allocated(self) -> int:
@@ -638,7 +670,7 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_frames", "_segments", "_mmap", "_chunk_ready"):
+        for key in ("_frames", "_segments", "_mmap", "_chunk_ready", "_out_pool", "_out_pool_refs"):
             state.pop(key, None)
         # Only the frames still needed: from the oldest frame of the oldest valid transition of each env
         saved = []
