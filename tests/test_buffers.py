@@ -621,3 +621,20 @@ def test_sampled_batches_are_never_overwritten(storage):
     batch = buffer.sample(16)
     assert batch.observations.numpy().base is not None or id(batch.observations.numpy()) in pool_ids
     assert any(np.shares_memory(batch.observations.numpy(), a) for a in buffer._out_pool)
+
+
+def test_discrete_observations():
+    """Discrete observations (SB3 shape (1,)) with several envs: stored as integers, returned as float32."""
+    space = spaces.Discrete(7)
+    buffer = NStepFrameStackReplayBuffer(20, space, spaces.Box(-1, 1, (1,), np.float32), "cpu", n_envs=2, n_steps=2)
+    obs = np.array([1, 2])
+    for t in range(5):
+        next_obs = (obs + 1) % 7
+        buffer.add(obs, next_obs, np.zeros((2, 1)), np.array([t, -t]), np.array([False, t == 2]), [{}, {}])
+        obs = np.where([False, t == 2], [0, 0], next_obs)
+    s = buffer._get_samples(np.array([0, 0, 2]), env_indices=np.array([0, 1, 1]))
+    assert s.observations.dtype == th.float32 and s.observations.shape == (3, 1)
+    np.testing.assert_array_equal(s.observations.numpy().ravel(), [1, 2, 4])
+    np.testing.assert_array_equal(s.next_observations.numpy().ravel(), [3, 4, 5])
+    np.testing.assert_array_equal(s.dones.numpy().ravel(), [0, 0, 1])
+    np.testing.assert_allclose(s.rewards.numpy().ravel(), [0 + 0.99 * 1, 0 - 0.99 * 1, -2])

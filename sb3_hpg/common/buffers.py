@@ -74,6 +74,13 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     an env reset), the previous transition is marked as truncated. The newest transition of each env is
     treated as truncated at sampling (the n-step window never crosses the write cursor), as in SB3.
 
+    **Sampling.** :meth:`sample` draws uniformly among the valid (transition, env) pairs with ``np.random``
+    (seeded by SB3's ``set_random_seed``); ``_get_samples(batch_inds, env, env_indices)`` returns given pairs
+    (ring index, env), for deterministic use. Observations are uint8 for images, float32 otherwise; VecNormalize's
+    ``_normalize_obs``/``_normalize_reward`` hooks are applied as in SB3 (rewards per step, before summing).
+    The gathered observation arrays are recycled from a small pool once nothing refers to them any more (a
+    kept batch is never overwritten); like SB3's buffers, the buffer is not thread-safe.
+
     **Memory.** ``nbytes_estimate`` (bytes of the full buffer) is logged at construction, with a warning when
     it exceeds the machine's available or total memory. The frame store grows lazily in chunks of ~64 MiB: on
     Linux it is one contiguous reservation of address space whose pages are committed only as it fills,
