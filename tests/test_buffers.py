@@ -638,3 +638,19 @@ def test_discrete_observations():
     np.testing.assert_array_equal(s.next_observations.numpy().ravel(), [3, 4, 5])
     np.testing.assert_array_equal(s.dones.numpy().ravel(), [0, 0, 1])
     np.testing.assert_allclose(s.rewards.numpy().ravel(), [0 + 0.99 * 1, 0 - 0.99 * 1, -2])
+
+
+def test_image_observations_are_views_on_one_gather():
+    buffer, streams = make_buffer(n_steps=3, n_envs=2, buffer_size=40)
+    for _ in range(30):
+        streams.step(buffer)
+    s = buffer.sample(8)
+    assert s.observations.data_ptr() != s.one_step_next_observations.data_ptr()
+    assert s.observations.untyped_storage().data_ptr() == s.one_step_next_observations.untyped_storage().data_ptr()
+    # o_{t+1}'s older frames are o_t's newer frames, read once
+    assert th.equal(s.observations[:, 3:], s.one_step_next_observations[:, :-3])
+    buffer, streams = make_buffer(n_steps=1)
+    for _ in range(10):
+        streams.step(buffer)
+    s = buffer.sample(8)
+    assert s.next_observations is s.one_step_next_observations

@@ -64,7 +64,8 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     ``buffer_size // n_envs`` steps by ``n_envs``, as in SB3) only small fields are stored: ``actions``,
     ``rewards``, ``dones``, ``timeouts`` (SB3's meanings) and ``frame_pos``, the absolute number of the
     newest frame of o_t. Inside an episode the newest frame of o_{t+j} is then ``frame_pos[t] + j`` and every
-    stack is ``k`` consecutive frames, gathered with one fancy index. A pixel transition costs one frame
+    stack is ``k`` consecutive frames: a sample gathers the ``k + 1`` frames of o_t and o_{t+1} with one
+    ``np.take`` and the ``k`` frames of the bootstrap observation with another. A pixel transition costs one frame
     (+ ``k`` frames per episode for its start, + a 1/32 margin) and 28 bytes + the action.
 
     **Episode ends.** A termination (``done`` without ``infos[i]["TimeLimit.truncated"]``) gives
@@ -78,8 +79,11 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     (seeded by SB3's ``set_random_seed``); ``_get_samples(batch_inds, env, env_indices)`` returns given pairs
     (ring index, env), for deterministic use. Observations are uint8 for images, float32 otherwise; VecNormalize's
     ``_normalize_obs``/``_normalize_reward`` hooks are applied as in SB3 (rewards per step, before summing).
-    The gathered observation arrays are recycled from a small pool once nothing refers to them any more (a
-    kept batch is never overwritten); like SB3's buffers, the buffer is not thread-safe.
+    For images, ``observations`` and ``one_step_next_observations`` are two overlapping views on one tensor of
+    ``k + 1`` frames (and ``next_observations`` is ``one_step_next_observations`` when ``n_steps=1``): do not
+    modify sampled observations in place. The gathered arrays are recycled from a small pool once nothing
+    refers to them any more (a kept batch is never overwritten); like SB3's buffers, the buffer is not
+    thread-safe.
 
     **Memory.** ``nbytes_estimate`` (bytes of the full buffer) is logged at construction, with a warning when
     it exceeds the machine's available or total memory. The frame store grows lazily in chunks of ~64 MiB: on
@@ -383,11 +387,11 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     def _gather(self, env_indices: np.ndarray, frame_ids: np.ndarray) -> np.ndarray:
         """
         :param env_indices: shape (batch,)
-        :param frame_ids: absolute frame numbers, shape (batch, k)
-        :return: the observations, shape (batch, *obs_shape)
+        :param frame_ids: absolute frame numbers, shape (batch, m)
+        :return: the frames, shape (batch, m, *frame_shape)
         """
         flat = env_indices[:, None] * self.frame_capacity + frame_ids % self.frame_capacity
-        out = self._output_array(len(env_indices))
+        out = self._output_array((*flat.shape, *self.frame_shape))
         out_flat = out.reshape(-1, *self.frame_shape)
         if self._frames is not None:
             # one gather into a warm output; "clip" avoids np.take's buffered (slow) "raise" mode with out=, and
@@ -403,16 +407,15 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
                 out_flat[rows] = self._segments[chunk[rows[0]]][off[rows]]  # type: ignore[index]
         return out
 
-    def _output_array(self, batch_size: int) -> np.ndarray:
+    def _output_array(self, shape: tuple[int, ...]) -> np.ndarray:
         """
         An array for a gathered batch of observations, recycled from earlier samples when nothing refers to it
         any more (the tensors returned by ``as_tensor``/``from_numpy`` keep their array alive). Writing into
         warm memory instead of fresh pages makes the gather about twice as fast.
 
-        :param batch_size: number of observations
-        :return: an array of shape ``(batch_size, *obs_shape)``
+        :param shape: shape of the array
+        :return: an array of that shape, of the observations' dtype
         """
-        shape = (batch_size, *self.obs_shape)
         pool = self._out_pool
         free = [i for i in range(len(pool)) if self._refcount(i) <= self._out_pool_refs[i]]
         for i in free:
@@ -640,28 +643,48 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
         dones = self.dones[last_inds, env_indices] * (1.0 - self.timeouts[last_inds, env_indices])
         one_step_dones = self.dones[batch_inds, env_indices] * (1.0 - self.timeouts[batch_inds, env_indices])
 
-        # Frame stacks: newest frame of o_{t+j} is frame_pos[t] + j inside an episode
+        # Frame stacks: the newest frame of o_{t+j} is frame_pos[t] + j inside an episode. o_t and o_{t+1} are
+        # read together (k + 1 frames, returned as two overlapping views), o_{t+k} apart (the same view as
+        # o_{t+1} when n = 1).
+        k = self.frame_stack
         pos = self.frame_pos[batch_inds, env_indices]
-        offsets = np.arange(1 - self.frame_stack, 1)
-        obs = self._gather(env_indices, pos[:, None] + offsets)
-        one_step_next_obs = self._gather(env_indices, (pos + 1)[:, None] + offsets)
-        next_obs = self._gather(env_indices, (pos + last + 1)[:, None] + offsets)
+        pair = self._gather(env_indices, pos[:, None] + np.arange(1 - k, 2))
+        obs, one_step_next_obs = self._obs_tensors(pair, (0, 1), env)
+        if self.n_steps == 1:
+            next_obs = one_step_next_obs
+        else:
+            bootstrap = self._gather(env_indices, (pos + last + 1)[:, None] + np.arange(1 - k, 1))
+            (next_obs,) = self._obs_tensors(bootstrap, (0,), env)
 
         return HomomorphicReplayBufferSamples(
-            observations=self.to_torch(self._prepare_obs(obs, env)),
+            observations=obs,
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
-            next_observations=self.to_torch(self._prepare_obs(next_obs, env)),
+            next_observations=next_obs,
             dones=self.to_torch(dones[:, None].astype(np.float32, copy=False)),
             rewards=self.to_torch(returns.astype(np.float32, copy=False)),
             discounts=self.to_torch(discounts.astype(np.float32, copy=False)),
-            one_step_next_observations=self.to_torch(self._prepare_obs(one_step_next_obs, env)),
+            one_step_next_observations=one_step_next_obs,
             one_step_rewards=self.to_torch(rewards_seq[:, :1].astype(np.float32)),
             one_step_dones=self.to_torch(one_step_dones[:, None].astype(np.float32, copy=False)),
         )
 
-    def _prepare_obs(self, obs: np.ndarray, env: VecNormalize | None) -> np.ndarray:
-        obs = self._normalize_obs(obs, env)  # type: ignore[assignment]
-        return np.ascontiguousarray(obs, dtype=self.sample_obs_dtype)
+    def _obs_tensors(self, frames: np.ndarray, starts: tuple[int, ...], env: VecNormalize | None) -> list[th.Tensor]:
+        """
+        :param frames: gathered frames ``(batch, m, *frame_shape)``
+        :param starts: first frame of each observation to return
+        :param env: associated VecEnv, to normalize the observations
+        :return: observations ``(batch, *obs_shape)`` of ``frame_stack`` consecutive frames from each start; for
+            images without normalisation, views on one tensor of ``frames`` (moved to the device once)
+        """
+        k, batch = self.frame_stack, len(frames)
+        if self.is_image and env is None:
+            tensor = self.to_torch(frames)
+            return [tensor[:, s : s + k].reshape(batch, *self.obs_shape) for s in starts]
+        out = []
+        for s in starts:
+            obs = self._normalize_obs(frames[:, s : s + k].reshape(batch, *self.obs_shape), env)
+            out.append(self.to_torch(np.asarray(obs, dtype=self.sample_obs_dtype)))
+        return out
 
     def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
         """
