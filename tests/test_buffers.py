@@ -640,6 +640,7 @@ def test_discrete_observations():
     np.testing.assert_allclose(s.rewards.numpy().ravel(), [0 + 0.99 * 1, 0 - 0.99 * 1, -2])
 
 
+@pytest.mark.filterwarnings("ignore:.*frame store")
 def test_image_observations_are_views_on_one_gather():
     buffer, streams = make_buffer(n_steps=3, n_envs=2, buffer_size=40)
     for _ in range(30):
