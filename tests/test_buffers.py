@@ -655,3 +655,20 @@ def test_image_observations_are_views_on_one_gather():
         streams.step(buffer)
     s = buffer.sample(8)
     assert s.next_observations is s.one_step_next_observations
+
+
+def test_storage_fallback_when_no_reservation(monkeypatch):
+    """storage="auto" falls back to separate chunks when the address space cannot be reserved."""
+
+    def failing_mmap(*args, **kwargs):
+        raise OSError("no address space")
+
+    monkeypatch.setattr(buffers_module.mmap, "mmap", failing_mmap)
+    streams = Streams(1, pixels=True, seed=9)
+    buffer = NStepFrameStackReplayBuffer(30, streams.observation_space, streams.action_space, "cpu", n_steps=2)
+    assert buffer._frames is None and buffer._segments is not None
+    for _ in range(20):
+        streams.step(buffer)
+    check_against_reference(buffer, streams)
+    with pytest.raises(MemoryError, match=r"buffer_size=30.*smaller buffer_size"):
+        NStepFrameStackReplayBuffer(30, streams.observation_space, streams.action_space, "cpu", storage="contiguous")
