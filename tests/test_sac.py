@@ -280,3 +280,21 @@ def test_bad_input_errors() -> None:
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", use_sde=True)
     with pytest.raises(ValueError, match="n_steps"):
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", n_steps=0)
+
+
+def test_true_homomorphism_projections() -> None:
+    """'DHPG + true (f, g)': fixed coordinate projections, only tau_bar and R_bar learned."""
+    model = make_model(
+        pixels=False, policy_kwargs=dict(true_homomorphism=dict(state_indices=[0, 2], action_indices=[0]))
+    )
+    hom = model.policy.homomorphism
+    assert (hom.abstract_state_dim, hom.abstract_action_dim) == (2, 1)
+    assert sum(p.numel() for p in hom.state_encoder.parameters()) == 0
+    assert sum(p.numel() for p in hom.action_encoder.parameters()) == 0
+    states, actions = th.randn(5, 3), th.rand(5, 1) * 2 - 1
+    assert th.equal(hom.encode_state(states), states[:, [0, 2]])
+    assert th.equal(hom.encode_action(states, actions), actions)
+    model.learn(120)
+    assert np.isfinite(model.logger.name_to_value["train/value_equivalence_error"])
+    with pytest.raises(ValueError, match="out of range"):
+        make_model(pixels=False, policy_kwargs=dict(true_homomorphism=dict(state_indices=[0, 7], action_indices=[0])))

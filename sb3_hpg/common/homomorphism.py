@@ -71,6 +71,25 @@ class GaussianTransitionModel(nn.Module):
         return mean, log_std.exp()
 
 
+class CoordinateProjection(nn.Module):
+    """
+    A fixed (parameter-free) map that keeps some coordinates of its input: a ground-truth f or g when the
+    environment's symmetry is known (e.g. 3D mountain car: f(x, y, vx, vy) = (x, vx), g_s(ax, ay) = ax).
+
+    :param indices: the coordinates kept, in order
+    :param offset: added to every index (g reads the concatenation (s, a), so action indices are offset by |s|)
+    """
+
+    def __init__(self, indices: list[int] | tuple[int, ...], offset: int = 0) -> None:
+        super().__init__()
+        if len(indices) == 0:
+            raise ValueError("A coordinate projection needs at least one index")
+        self.register_buffer("indices", th.as_tensor([int(i) + offset for i in indices], dtype=th.long))
+
+    def forward(self, inputs: th.Tensor) -> th.Tensor:
+        return inputs.index_select(-1, self.indices)
+
+
 class MDPHomomorphism(nn.Module):
     """
     Learned continuous MDP homomorphism h = (f_phi, g_eta) with the abstract MDP models of DHPG:
@@ -104,6 +123,9 @@ class MDPHomomorphism(nn.Module):
     :param abstract_action_dim: dimension of a_bar (default: ``action_dim``; smaller is an "action collapse")
     :param net_arch: hidden layers of f, g, tau_bar and R_bar
     :param activation_fn: activation function
+    :param true_homomorphism: a known ground-truth map instead of learned f and g (the paper's "DHPG + true
+        (f, g)"): ``dict(state_indices=[...], action_indices=[...])``, coordinate projections of s and a; the
+        abstract dimensions are then their lengths, and only tau_bar and R_bar are learned
     """
 
     def __init__(
@@ -114,8 +136,23 @@ class MDPHomomorphism(nn.Module):
         abstract_action_dim: int | None = None,
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ) -> None:
         super().__init__()
+        if true_homomorphism is not None:
+            unknown = set(true_homomorphism) - {"state_indices", "action_indices"}
+            if unknown or not {"state_indices", "action_indices"} <= set(true_homomorphism):
+                raise ValueError(
+                    f"true_homomorphism needs exactly the keys state_indices and action_indices, got {true_homomorphism}"
+                )
+            state_indices, action_indices = true_homomorphism["state_indices"], true_homomorphism["action_indices"]
+            if any(not 0 <= i < state_dim for i in state_indices) or any(
+                not 0 <= i < action_dim for i in action_indices
+            ):
+                raise ValueError(
+                    f"true_homomorphism indices out of range for a {state_dim}-d state and a {action_dim}-d action: {true_homomorphism}"
+                )
+            abstract_state_dim, abstract_action_dim = len(state_indices), len(action_indices)
         abstract_action_dim = action_dim if abstract_action_dim is None else abstract_action_dim
         net_arch = [256, 256] if net_arch is None else list(net_arch)
         for name, value in [
@@ -131,10 +168,17 @@ class MDPHomomorphism(nn.Module):
         self.abstract_state_dim = abstract_state_dim
         self.abstract_action_dim = abstract_action_dim
 
-        self.state_encoder = create_mlp_module(state_dim, abstract_state_dim, net_arch, activation_fn)
-        self.action_encoder = create_mlp_module(
-            state_dim + action_dim, abstract_action_dim, net_arch, activation_fn, squash_output=True
-        )
+        self.true_homomorphism = true_homomorphism
+        self.state_encoder: nn.Module
+        self.action_encoder: nn.Module
+        if true_homomorphism is None:
+            self.state_encoder = create_mlp_module(state_dim, abstract_state_dim, net_arch, activation_fn)
+            self.action_encoder = create_mlp_module(
+                state_dim + action_dim, abstract_action_dim, net_arch, activation_fn, squash_output=True
+            )
+        else:
+            self.state_encoder = CoordinateProjection(true_homomorphism["state_indices"])
+            self.action_encoder = CoordinateProjection(true_homomorphism["action_indices"], offset=state_dim)
         self.transition_model = GaussianTransitionModel(
             abstract_state_dim, abstract_action_dim, net_arch, activation_fn
         )

@@ -64,8 +64,16 @@ class HomomorphicPolicyMixin:
         homomorphism_net_arch: list[int] | None,
         abstract_critic_net_arch: list[int] | None,
         single_critic: bool,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ) -> None:
         action_dim = get_action_dim(self.action_space)
+        self.true_homomorphism = (
+            None if true_homomorphism is None else {k: list(v) for k, v in true_homomorphism.items()}
+        )
+        if self.true_homomorphism is not None:
+            # the ground-truth projections fix the abstract dimensions
+            abstract_state_dim = len(self.true_homomorphism.get("state_indices", []))
+            abstract_action_dim = len(self.true_homomorphism.get("action_indices", []))
         self.abstract_state_dim = int(abstract_state_dim)
         self.abstract_action_dim = action_dim if abstract_action_dim is None else int(abstract_action_dim)
         if self.abstract_state_dim < 1 or self.abstract_action_dim < 1:
@@ -83,6 +91,7 @@ class HomomorphicPolicyMixin:
             homomorphism_net_arch=self.homomorphism_net_arch,
             abstract_critic_net_arch=self.abstract_critic_net_arch,
             single_critic=self.single_critic,
+            true_homomorphism=self.true_homomorphism,
         )
 
     def _make_optimizer(self, parameters: list[nn.Parameter], lr_schedule: Schedule) -> th.optim.Optimizer:
@@ -101,6 +110,7 @@ class HomomorphicPolicyMixin:
             abstract_action_dim=self.abstract_action_dim,
             net_arch=self.homomorphism_net_arch,
             activation_fn=activation_fn,
+            true_homomorphism=self.true_homomorphism,
         ).to(self.device)
         self.homomorphism.optimizer = self._make_optimizer(list(self.homomorphism.parameters()), lr_schedule)
 

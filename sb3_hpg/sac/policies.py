@@ -56,6 +56,9 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
     :param homomorphism_net_arch: Hidden layers of f, g, tau_bar and R_bar (default ``[256, 256]``)
     :param abstract_critic_net_arch: Hidden layers of Q_bar (default: the critic's)
     :param abstract_actor_net_arch: Hidden layers of pi_bar (default: the actor's)
+    :param true_homomorphism: A known ground-truth homomorphism instead of learned f and g:
+        ``dict(state_indices=[...], action_indices=[...])`` (coordinate projections; the paper's "DHPG + true
+        (f, g)", e.g. ``dict(state_indices=[0, 2], action_indices=[0])`` for ``MountainCar3D-v0``)
     :param single_critic: The actual critic also serves as the abstract critic (needs equal dimensions)
     """
 
@@ -86,6 +89,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         abstract_critic_net_arch: list[int] | None = None,
         abstract_actor_net_arch: list[int] | None = None,
         single_critic: bool = False,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ):
         check_observation_space(observation_space, "HomomorphicSAC")
         if not isinstance(action_space, spaces.Box):
@@ -96,7 +100,12 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
             )
         self.action_space = action_space
         self._init_homomorphic_kwargs(
-            abstract_state_dim, abstract_action_dim, homomorphism_net_arch, abstract_critic_net_arch, single_critic
+            abstract_state_dim,
+            abstract_action_dim,
+            homomorphism_net_arch,
+            abstract_critic_net_arch,
+            single_critic,
+            true_homomorphism,
         )
         self.abstract_actor_net_arch = None if abstract_actor_net_arch is None else list(abstract_actor_net_arch)
         super().__init__(
@@ -211,6 +220,7 @@ class CnnPolicy(HomomorphicSACPolicy):
         abstract_critic_net_arch: list[int] | None = None,
         abstract_actor_net_arch: list[int] | None = None,
         single_critic: bool = False,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ):
         super().__init__(
             observation_space,
@@ -235,4 +245,5 @@ class CnnPolicy(HomomorphicSACPolicy):
             abstract_critic_net_arch,
             abstract_actor_net_arch,
             single_critic,
+            true_homomorphism,
         )

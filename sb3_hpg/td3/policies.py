@@ -40,6 +40,9 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, TD3Policy):
         deterministic HPG theorem needs g locally bijective (paper theorem 4)
     :param homomorphism_net_arch: Hidden layers of f, g, tau_bar and R_bar (default ``[256, 256]``)
     :param abstract_critic_net_arch: Hidden layers of Q_bar (default: the critic's)
+    :param true_homomorphism: A known ground-truth homomorphism instead of learned f and g:
+        ``dict(state_indices=[...], action_indices=[...])`` (coordinate projections; the paper's "DHPG + true
+        (f, g)", e.g. ``dict(state_indices=[0, 2], action_indices=[0])`` for ``MountainCar3D-v0``)
     :param single_critic: The actual critic also serves as the abstract critic (paper appendix F.3);
         needs ``abstract_state_dim`` = features dim and ``abstract_action_dim`` = action dim
     """
@@ -63,13 +66,19 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, TD3Policy):
         homomorphism_net_arch: list[int] | None = None,
         abstract_critic_net_arch: list[int] | None = None,
         single_critic: bool = False,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ):
         check_observation_space(observation_space, "HomomorphicTD3")
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"HomomorphicTD3 needs a continuous (Box) action space, got {action_space}")
         self.action_space = action_space
         self._init_homomorphic_kwargs(
-            abstract_state_dim, abstract_action_dim, homomorphism_net_arch, abstract_critic_net_arch, single_critic
+            abstract_state_dim,
+            abstract_action_dim,
+            homomorphism_net_arch,
+            abstract_critic_net_arch,
+            single_critic,
+            true_homomorphism,
         )
         super().__init__(
             observation_space,
@@ -156,6 +165,7 @@ class CnnPolicy(HomomorphicTD3Policy):
         homomorphism_net_arch: list[int] | None = None,
         abstract_critic_net_arch: list[int] | None = None,
         single_critic: bool = False,
+        true_homomorphism: dict[str, list[int]] | None = None,
     ):
         super().__init__(
             observation_space,
@@ -175,4 +185,5 @@ class CnnPolicy(HomomorphicTD3Policy):
             homomorphism_net_arch,
             abstract_critic_net_arch,
             single_critic,
+            true_homomorphism,
         )
