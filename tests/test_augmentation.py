@@ -53,3 +53,22 @@ def test_zero_pad_is_identity_and_bad_shapes_are_rejected() -> None:
         random_shift(images[0])
     with pytest.raises(ValueError, match="pad"):
         RandomShiftsAug(-1)
+
+
+def test_encoder_augments_only_in_training_mode() -> None:
+    from gymnasium import spaces
+
+    from sb3_hpg.common.torch_layers import DrQv2Encoder
+
+    space = spaces.Box(0, 255, (3, 16, 16), "uint8")
+    encoder = DrQv2Encoder(space, features_dim=8, augment_pad=2)
+    images = th.rand(4, 3, 16, 16)
+    encoder.train(False)
+    assert th.equal(encoder(images), encoder(images))
+    encoder.train(True)
+    th.manual_seed(0)
+    first = encoder(images)
+    assert not th.equal(first, encoder(images))
+    plain = DrQv2Encoder(space, features_dim=8)
+    plain.train(True)
+    assert th.equal(plain(images), plain(images))

@@ -7,6 +7,8 @@ from stable_baselines3.common.preprocessing import is_image_space, is_image_spac
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
+from sb3_hpg.common.augmentation import random_shift
+
 
 def check_image_space(observation_space: gym.Space, name: str) -> None:
     """
@@ -41,6 +43,10 @@ class DrQv2Encoder(BaseFeaturesExtractor):
     :param features_dim: dimension of the latent state s (paper: 50)
     :param n_filters: channels of every convolution
     :param n_conv_layers: number of convolutions (the first has stride 2)
+    :param augment_pad: if > 0, DrQ random shift of the input by up to this many pixels whenever the module is in
+        training mode. Off by default: the DHPG algorithms augment each batch themselves. It lets a plain SB3
+        ``TD3``/``SAC`` be a DrQ-style baseline (SB3 puts the online networks in training mode during
+        ``train()`` only, and keeps the target networks in eval mode, so next observations are not shifted).
     """
 
     def __init__(
@@ -49,10 +55,13 @@ class DrQv2Encoder(BaseFeaturesExtractor):
         features_dim: int = 50,
         n_filters: int = 32,
         n_conv_layers: int = 4,
+        augment_pad: int = 0,
     ) -> None:
         check_image_space(observation_space, type(self).__name__)
         if features_dim < 1 or n_filters < 1 or n_conv_layers < 1:
             raise ValueError("features_dim, n_filters and n_conv_layers must be >= 1")
+        if augment_pad < 0:
+            raise ValueError(f"augment_pad must be >= 0, got {augment_pad}")
         super().__init__(observation_space, features_dim)
         n_input_channels, height, width = observation_space.shape  # type: ignore[misc]
         min_size = 2 * n_conv_layers + 2
@@ -68,9 +77,12 @@ class DrQv2Encoder(BaseFeaturesExtractor):
         with th.no_grad():
             n_flatten = self.convnet(th.zeros(1, *observation_space.shape)).shape[1]  # type: ignore[misc]
         self.trunk = nn.Sequential(nn.Linear(n_flatten, features_dim), nn.LayerNorm(features_dim), nn.Tanh())
+        self.augment_pad = augment_pad
         self.apply(_orthogonal_init)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        if self.augment_pad > 0 and self.training:
+            observations = random_shift(observations, self.augment_pad)
         return self.trunk(self.convnet(observations - 0.5))
 
 
