@@ -110,7 +110,7 @@ def cube_rotations() -> np.ndarray:
 def axisymmetric_rotations(num_angles: int) -> np.ndarray:
     """Discretised symmetry group of a body symmetric about its z axis with a mirror-symmetric middle plane.
 
-    The group is ``{Rz(θ)} u {Rz(θ) · Rx(π)}``: any rotation about the axis (SO(2)) and the half-turn flip
+    The group is ``{Rz(θ)} union {Rz(θ) · Rx(π)}``: any rotation about the axis (SO(2)) and the half-turn flip
     that swaps the two ends. Returned: ``Rz(2πk/n)`` then ``Rz(2πk/n) · Rx(π)`` for ``k = 0..n-1``.
 
     :param num_angles: ``n``, angles per coset
@@ -128,7 +128,7 @@ def object_symmetry_group(object_name: str, num_angles: int = 8) -> np.ndarray:
     :param object_name: one of ``ROTATE_OBJECTS``
     :param num_angles: for the axisymmetric objects, the SO(2) discretisation (ignored for the box)
     :return: box: all 24 cube rotations; cylinder/capsule/ellipsoid: ``2 * num_angles`` elements of
-        ``{Rz(θ)} u {Rz(θ) · Rx(π)}`` (see :func:`axisymmetric_rotations`)
+        ``{Rz(θ)} union {Rz(θ) · Rx(π)}`` (see :func:`axisymmetric_rotations`)
     """
     if object_name == "box":
         return cube_rotations()
@@ -162,7 +162,7 @@ def symmetric_goal_distance(object_name: str, matrix: np.ndarray) -> float:
     """Geodesic angle (radians) from orientation ``matrix`` to the nearest orientation that looks like the goal.
 
     Box: ``min_g angle(R gᵀ)`` over the 24 cube rotations. Axisymmetric objects: the angle between the
-    object's axis ``R e_z`` and ``±e_z``, ``arccos |R₂₂|`` (the distance from ``R`` to ``{Rz(θ)} u {Rz(θ)Rx(π)}``).
+    object's axis ``R e_z`` and ``±e_z``, ``arccos |R₂₂|`` (the distance from ``R`` to ``{Rz(θ)} union {Rz(θ)Rx(π)}``).
 
     :param object_name: one of ``ROTATE_OBJECTS``
     :param matrix: ``(3, 3)`` orientation
@@ -404,7 +404,7 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.object_name == "box":
             return "the 24 proper rotations of the cube (octahedral group O), all returned by symmetry_group()"
         return (
-            f"{self.object_name} (symmetric about its z axis): {{Rz(θ)}} u {{Rz(θ)·Rx(π)}} — rotations about the "
+            f"{self.object_name} (symmetric about its z axis): {{Rz(θ)}} union {{Rz(θ)·Rx(π)}} — rotations about the "
             "axis (SO(2)) and the half-turn flip swapping its ends; symmetry_group(n) returns 2n elements, "
             "sample_symmetry() draws one uniformly"
         )
