@@ -64,7 +64,7 @@ def test_y_walls_zero_vy(y: float, vy: float, ay: float) -> None:
 
 
 def test_goal_rule() -> None:
-    assert GOAL_HEIGHT == pytest.approx(0.45 * math.sin(1.35) + 0.55)
+    assert math.isclose(GOAL_HEIGHT, 0.45 * math.sin(1.35) + 0.55)
     assert goal_reached(np.array([0.46, 0.0, 0.01, 0.0]))
     assert goal_reached(np.array([0.45, 0.0, 0.0, 0.0]))
     assert not goal_reached(np.array([0.46, 0.0, -0.001, 0.0]))  # must be moving right (or at rest)
@@ -104,7 +104,12 @@ def test_y_translation_is_a_symmetry() -> None:
     rng = np.random.default_rng(0)
     n = 256
     states = np.stack(
-        [rng.uniform(-1.2, 0.6, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-0.07, 0.07, n), rng.uniform(-0.05, 0.05, n)],
+        [
+            rng.uniform(-1.2, 0.6, n),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-0.07, 0.07, n),
+            rng.uniform(-0.05, 0.05, n),
+        ],
         axis=-1,
     )
     actions = rng.uniform(-1, 1, (n, 2))
@@ -132,7 +137,12 @@ def test_true_homomorphism_commutes_with_dynamics_and_reward() -> None:
     rng = np.random.default_rng(2)
     n = 512
     states = np.stack(
-        [rng.uniform(-1.2, 0.6, n), rng.uniform(-1.2, 1.2, n), rng.uniform(-0.07, 0.07, n), rng.uniform(-0.07, 0.07, n)],
+        [
+            rng.uniform(-1.2, 0.6, n),
+            rng.uniform(-1.2, 1.2, n),
+            rng.uniform(-0.07, 0.07, n),
+            rng.uniform(-0.07, 0.07, n),
+        ],
         axis=-1,
     )
     actions = rng.uniform(-1, 1, (n, 2))

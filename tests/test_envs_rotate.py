@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 
@@ -75,9 +76,9 @@ def test_reward_falls_with_rotation_angle(easy_envs: dict[str, RotateEnv], objec
     angles = [0.0, 0.05, 0.1, 0.2, 0.4]
     for axis in ([1.0, 0.0, 0.0], [0.6, 0.8, 0.0], [0.3, 1.0, 0.2]):
         rewards = [reward_at(env, rotation_about(axis, angle)) for angle in angles]
-        assert all(a > b for a, b in zip(rewards, rewards[1:], strict=False)), rewards
+        assert all(a > b for a, b in itertools.pairwise(rewards)), rewards
         distances = [symmetric_goal_distance(object_name, rotation_about(axis, angle)) for angle in angles]
-        assert all(a < b for a, b in zip(distances, distances[1:], strict=False))
+        assert all(a < b for a, b in itertools.pairwise(distances))
         if object_name == "box" or axis[2] == 0.0:  # a tilt away from the axis counts fully
             np.testing.assert_allclose(distances, angles, atol=1e-6)
         else:  # the part of the rotation about the symmetry axis does not count
@@ -197,7 +198,9 @@ def test_shape_ranges_and_mass_properties() -> None:
     rods = np.array([sample_object_size("capsule", rng) for _ in range(200)])
     assert np.all((rods[:, 0] >= 0.15) & (rods[:, 0] <= 0.25) & (rods[:, 1] >= 0.25) & (rods[:, 1] <= 0.45))
     ellipsoids = np.array([sample_object_size("ellipsoid", rng) for _ in range(200)])
-    assert np.all(ellipsoids[:, 0] == ellipsoids[:, 1]) and np.all((ellipsoids[:, 2] >= 0.4) & (ellipsoids[:, 2] <= 0.6))
+    assert np.all(ellipsoids[:, 0] == ellipsoids[:, 1]) and np.all(
+        (ellipsoids[:, 2] >= 0.4) & (ellipsoids[:, 2] <= 0.6)
+    )
     env = RotateEnv("cylinder", "medium")
     env.reset(seed=4)
     radius, half_length = env.object_size

@@ -24,6 +24,11 @@ from hpg_envs.common import (
 
 #: dm_control marks "no limit" action bounds with huge numbers (lqr: ±1e10); such dimensions are not rescaled.
 UNBOUNDED_ACTION_THRESHOLD = 1e9
+#: Domains whose *model* is drawn from the seed at ``suite.load`` (lqr: stiffness and damping): reseeding
+#: reloads them. Every other suite task draws only from ``task.random`` in ``initialize_episode``, so
+#: reseeding that ``RandomState`` in place reproduces ``suite.load(..., task_kwargs={"random": seed})``
+#: (``tests/test_envs_dmc.py`` checks both against raw dm_control).
+RELOAD_ON_SEED_DOMAINS = frozenset({"lqr"})
 #: Default camera per domain (paper app. E: camera 0, quadruped camera 2).
 DEFAULT_CAMERA_IDS: dict[str, int] = {"quadruped": 2}
 
@@ -64,8 +69,9 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
     - The dm_control time limit gives ``truncated=True, terminated=False``; an earlier end with
       ``discount == 0`` is a termination. The limit is ``ceil(step_limit / action_repeat)`` agent steps
       (``max_episode_steps``; 500 for every suite task at the default action repeat 2, none for ``lqr``).
-    - ``reset(seed=s)`` reseeds the task's ``RandomState`` with ``s`` (same episodes as
-      ``suite.load(..., task_kwargs={"random": s})``); ``reset()`` continues the current random stream.
+    - ``reset(seed=s)`` gives the episodes of ``suite.load(..., task_kwargs={"random": s})``: it reseeds the
+      task's ``RandomState`` in place (lqr, whose model depends on the seed, is reloaded); ``reset()``
+      continues the current random stream. Before the first seeded reset the task is seeded from OS entropy.
     - ``info["internal_state"]``: the physics state (``physics.get_state()``: qpos, qvel, act).
 
     :param domain: dm_control domain, e.g. ``"cartpole"``
@@ -108,8 +114,6 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if task_kwargs is not None and "random" in task_kwargs:
             raise ValueError("task_kwargs must not contain 'random': seed the env with reset(seed=...)")
-        suite = import_dm_control_suite()
-
         self.domain = domain
         self.task = task
         self.pixels = bool(pixels)
@@ -120,16 +124,12 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_quality = render_quality
         self.render_mode = render_mode
 
-        self._dm_env = suite.load(
-            domain,
-            task,
-            task_kwargs={**(task_kwargs or {}), "random": None},
-            environment_kwargs=environment_kwargs,
-        )
-        physics = self._dm_env.physics
-        validate_camera_id(physics.model, self.camera_id)
-        configure_rendering(physics.model, render_quality, self.height, self.width)
+        self._task_kwargs = dict(task_kwargs or {})
+        self._environment_kwargs = environment_kwargs
         self._camera: Any = None  # created at the first render (creates the OpenGL context)
+        self._dm_env: Any = None
+        self._load(random=None)
+        validate_camera_id(self.physics.model, self.camera_id)
 
         action_spec = self._dm_env.action_spec()
         low = np.asarray(action_spec.minimum, dtype=np.float64) * np.ones(action_spec.shape)
@@ -158,6 +158,23 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         self._has_frame = False
         self._closed = False
 
+    def _load(self, random: int | None) -> None:
+        """(Re)create the dm_control env with ``task_kwargs={"random": random}``.
+
+        Some tasks draw their model from that seed (lqr's stiffness and damping), so reseeding means reloading.
+        """
+        suite = import_dm_control_suite()
+        if self._dm_env is not None:
+            self._camera = None
+            self._dm_env.physics.free()
+        self._dm_env = suite.load(
+            self.domain,
+            self.task,
+            task_kwargs={**self._task_kwargs, "random": random},
+            environment_kwargs=self._environment_kwargs,
+        )
+        configure_rendering(self._dm_env.physics.model, self.render_quality, self.height, self.width)
+
     @property
     def dm_env(self) -> Any:
         """The wrapped ``dm_control.rl.control.Environment``."""
@@ -185,7 +202,7 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode.
 
-        :param seed: reseeds the task's ``RandomState`` (and ``self.np_random``); ``None`` continues the stream
+        :param seed: reseeds the task (and ``self.np_random``); ``None`` continues the random stream
         :param options: unused
         :return: first observation and info
         """
@@ -193,7 +210,10 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("the env is closed")
         super().reset(seed=seed)
         if seed is not None:
-            self._dm_env.task.random.seed(seed)
+            if self.domain in RELOAD_ON_SEED_DOMAINS:
+                self._load(random=seed)
+            else:
+                self._dm_env.task.random.seed(seed)
         time_step = self._dm_env.reset()
         self._episode_over = False
         observation = self._observation(time_step, first=True)
