@@ -286,3 +286,22 @@ def test_check_env_pixels(domain: str, task: str) -> None:
         gym_check_env(env, skip_close_check=True)
         sb3_check_env(env)
         env.close()
+
+
+def test_frame_stack_one_with_sb3_vec_frame_stack_matches_the_builtin_stack() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    kwargs = {"pixels": True, "render_quality": "fastest"}
+    builtin = DMCEnv("cartpole", "swingup", frame_stack=3, **kwargs)
+    stacked = VecFrameStack(DummyVecEnv([lambda: DMCEnv("cartpole", "swingup", frame_stack=1, **kwargs)]), 3, "first")
+    assert stacked.observation_space.shape == builtin.observation_space.shape
+    builtin.reset(seed=0)
+    stacked.seed(0)
+    stacked.reset()
+    action = np.array([0.5], dtype=np.float32)
+    for _ in range(3):  # VecFrameStack pads the reset stack with zeros, the env with copies: equal after 2 steps
+        expected, *_ = builtin.step(action)
+        observation, *_ = stacked.step(action[None])
+    np.testing.assert_array_equal(observation[0], expected)
+    builtin.close()
+    stacked.close()

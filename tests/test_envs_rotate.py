@@ -29,9 +29,10 @@ from hpg_envs.rotate import (
 )
 
 OBJECTS = hpg_envs.ROTATE_OBJECTS
-#: Reward at an orientation that renders like the goal: exactly 0 at the goal; tessellation leaves a
-#: mean pixel difference < 0.1 (reward > -0.01) at symmetric orientations of the round objects.
-SYMMETRIC_REWARD_TOLERANCE = 0.01
+#: Reward at an orientation that renders like the goal: exactly 0 at the goal; tessellation and the shadow
+#: map leave a mean pixel difference <= 0.1 (reward >= -0.01, measured) at symmetric orientations of the
+#: round objects. A 0.05 rad tilt already costs about -0.07.
+SYMMETRIC_REWARD_TOLERANCE = 0.02
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -66,7 +67,8 @@ def test_reward_is_zero_at_goal_and_symmetric_orientations(easy_envs: dict[str, 
     elements = [*group, *(env.sample_symmetry(rng) for _ in range(3))]
     rewards = [reward_at(env, element) for element in elements]
     assert min(rewards) > -SYMMETRIC_REWARD_TOLERANCE, rewards
-    # a non-symmetric orientation is clearly penalised
+    # non-symmetric orientations are clearly penalised, even a small tilt
+    assert reward_at(env, rotation_about([1, 0, 0], 0.05)) < -2 * SYMMETRIC_REWARD_TOLERANCE
     assert reward_at(env, rotation_about([1, 0, 0], 0.3)) < -0.2
 
 
