@@ -139,7 +139,9 @@ def main() -> None:
     parser.add_argument("--output-dir", type=pathlib.Path, default=pathlib.Path(__file__).parent / "results")
     args = parser.parse_args()
     machine_info = machine()
-    print(f"machine: {machine_info['cpu_model']}, {machine_info['logical_cores']} logical cores, MUJOCO_GL={machine_info['MUJOCO_GL']}")
+    print(
+        f"machine: {machine_info['cpu_model']}, {machine_info['logical_cores']} logical cores, MUJOCO_GL={machine_info['MUJOCO_GL']}"
+    )
     print(f"{'environment':42s} {'env id':34s} {'steps':>6s} {'steps/s':>9s}")
     results = []
     for case in CASES:

@@ -25,7 +25,7 @@ import numpy as np
 import hpg_envs
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
 
 def newest_frame(observation: np.ndarray) -> np.ndarray:
@@ -36,7 +36,7 @@ def newest_frame(observation: np.ndarray) -> np.ndarray:
 def rotate_row(object_name: str, size: int) -> list[tuple[np.ndarray, str]]:
     """Panels for one Rotate object."""
     easy = gym.make(hpg_envs.rotate_env_id(object_name, "easy"), height=size, width=size).unwrapped
-    observation, info = easy.reset(seed=1)
+    observation, _ = easy.reset(seed=1)
     panels = [
         (easy.goal_frame, f"{object_name}: goal (reward 0)"),
         (newest_frame(observation), f"random start (reward {easy.reward_from_frame(newest_frame(observation)):.2f})"),
@@ -76,7 +76,9 @@ def mountain_car_row(size: int) -> list[tuple[np.ndarray, str]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--output", type=pathlib.Path, default=pathlib.Path(__file__).parents[1] / "docs/env_gallery.png")
+    parser.add_argument(
+        "--output", type=pathlib.Path, default=pathlib.Path(__file__).parents[1] / "docs/env_gallery.png"
+    )
     parser.add_argument("--size", type=int, default=84, help="image side in pixels (84: the observation size)")
     args = parser.parse_args()
     rows = [rotate_row(name, args.size) for name in hpg_envs.ROTATE_OBJECTS] + [mountain_car_row(args.size)]
