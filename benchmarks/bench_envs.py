@@ -68,7 +68,8 @@ def machine() -> dict[str, Any]:
                 break
     except OSError:
         pass
-    import dm_control
+    from importlib import metadata
+
     import mujoco
 
     return {
@@ -77,9 +78,10 @@ def machine() -> dict[str, Any]:
         "platform": platform.platform(),
         "python": platform.python_version(),
         "mujoco": mujoco.__version__,
-        "dm_control": getattr(dm_control, "__version__", "unknown"),
+        "dm_control": metadata.version("dm-control"),
         "gymnasium": gym.__version__,
         "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
+        "load_average_1min_at_start": os.getloadavg()[0],
     }
 
 
@@ -149,6 +151,7 @@ def main() -> None:
         results.append(result)
         print(f"{case.label:42s} {case.env_id:34s} {result['steps']:6d} {result['steps_per_s']:9.1f}", flush=True)
     args.output_dir.mkdir(parents=True, exist_ok=True)
+    machine_info["load_average_1min_at_end"] = os.getloadavg()[0]
     report = {"machine": machine_info, "hpg_envs": hpg_envs.__version__, "results": results}
     (args.output_dir / "envs_speed.json").write_text(json.dumps(report, indent=2) + "\n")
     bar_chart(results, args.output_dir / "envs_speed.png", machine_info)

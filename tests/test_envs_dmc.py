@@ -220,7 +220,7 @@ def test_render_qualities() -> None:
     assert frames["standard"].shape == frames["fastest"].shape
     assert not np.array_equal(frames["standard"], frames["fastest"])
     mean_difference = np.abs(frames["standard"].astype(float) - frames["fast"].astype(float)).mean()
-    assert mean_difference < 5.0  # same look, softer shadow edges
+    assert mean_difference < 0.5  # same look (measured ~0.01 on the 0-255 scale), softer shadow edges
 
 
 def test_state_env_renders() -> None:
