@@ -299,7 +299,7 @@ def test_frame_stack_one_with_sb3_vec_frame_stack_matches_the_builtin_stack() ->
     stacked.seed(0)
     stacked.reset()
     action = np.array([0.5], dtype=np.float32)
-    for _ in range(3):  # VecFrameStack pads the reset stack with zeros, the env with copies: equal after 2 steps
+    for _ in range(2):  # VecFrameStack pads the reset stack with zeros, the env with copies: equal after 2 steps
         expected, *_ = builtin.step(action)
         observation, *_ = stacked.step(action[None])
     np.testing.assert_array_equal(observation[0], expected)
