@@ -25,7 +25,9 @@ SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, ta
 NET = dict(net_arch=[256, 256])
 
 
-def algo_spec(name: str, steps: int) -> tuple[str, dict[str, Any], dict[str, Any]]:
+def algo_spec(
+    name: str, steps: int, true_homomorphism: dict | None = None
+) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """(class name, constructor kwargs, policy kwargs) of a named algorithm configuration."""
     noise_steps = max(steps // 2, 1)
     if name in ("hpg_td3", "td3"):
@@ -38,21 +40,39 @@ def algo_spec(name: str, steps: int) -> tuple[str, dict[str, Any], dict[str, Any
         if name == "sac":
             return "SAC", kwargs, NET
         kwargs.update(policy_delay=2)
-        variants = {
-            "hpg_sac": dict(lift_to="both"),
-            "hpg_sac_abstract": dict(lift_to="abstract"),
-            "hpg_sac_hpg_only": dict(hpg_update="hpg_only"),
-        }
         policy_kwargs = dict(NET)
-        if name == "hpg_sac_collapse":  # 1-d abstract action (3D mountain car "action collapse")
-            variants[name] = dict(lift_to="both")
+        variant = name.removeprefix("hpg_sac").lstrip("_")
+        if variant == "":
+            kwargs.update(lift_to="both")
+        elif variant == "abstract":  # the authors' released form: lifting moves pi_bar only
+            kwargs.update(lift_to="abstract")
+        elif variant == "hpg_only":  # the acting policy learns through lifting only
+            kwargs.update(hpg_update="hpg_only")
+        elif variant == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
             policy_kwargs["abstract_action_dim"] = 1
-        return "HomomorphicSAC", dict(kwargs, **variants[name]), policy_kwargs
+        elif variant == "true":  # "DHPG + true (f, g)"
+            if true_homomorphism is None:
+                raise ValueError("hpg_sac_true needs --true-homomorphism")
+            policy_kwargs["true_homomorphism"] = true_homomorphism
+        else:
+            raise ValueError(f"unknown HomomorphicSAC variant {name!r}")
+        return "HomomorphicSAC", kwargs, policy_kwargs
     raise ValueError(f"unknown algorithm configuration {name!r}")
 
 
-def run(job: tuple[str, str, int, int, int, int]) -> dict[str, Any]:
-    env_id, algo, seed, steps, eval_freq, eval_episodes = job
+def make_noise(spec: str | None, action_shape: tuple[int, ...]):
+    """``"ou:<sigma>"`` (Ornstein-Uhlenbeck) or ``"normal:<sigma>"`` extra action noise, or None."""
+    if not spec:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    kind, sigma = spec.split(":")
+    cls = {"ou": OrnsteinUhlenbeckActionNoise, "normal": NormalActionNoise}[kind]
+    return cls(np.zeros(action_shape), float(sigma) * np.ones(action_shape))
+
+
+def run(job: tuple) -> dict[str, Any]:
+    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism = job
     import torch as th
 
     th.set_num_threads(1)
@@ -64,7 +84,7 @@ def run(job: tuple[str, str, int, int, int, int]) -> dict[str, Any]:
     import sb3_hpg
     from sb3_hpg import LinearNormalActionNoise
 
-    class_name, kwargs, policy_kwargs = algo_spec(algo, steps)
+    class_name, kwargs, policy_kwargs = algo_spec(algo, steps, true_homomorphism)
     cls = getattr(sb3_hpg, class_name, None) or getattr(sb3, class_name)
     env = make_vec_env(env_id, n_envs=1, seed=seed)
     eval_env = make_vec_env(env_id, n_envs=1, seed=seed + 10_000)
@@ -72,6 +92,8 @@ def run(job: tuple[str, str, int, int, int, int]) -> dict[str, Any]:
         kwargs["action_noise"] = LinearNormalActionNoise(
             np.zeros(env.action_space.shape), 1.0, 0.1, kwargs["action_noise"][1]
         )
+    elif class_name in ("SAC", "HomomorphicSAC"):
+        kwargs["action_noise"] = make_noise(sac_noise, env.action_space.shape)
     model = cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, **kwargs)
     callback = EvalCallback(eval_env, eval_freq=eval_freq, n_eval_episodes=eval_episodes, deterministic=True, verbose=0)
     start = time.time()
@@ -133,6 +155,10 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--name", default=None, help="result file stem (default: learning_<env>_<algos>)")
+    parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
+    parser.add_argument(
+        "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
+    )
     args = parser.parse_args()
     name = args.name or f"learning_{args.env}_{'_'.join(args.algos)}"
 
