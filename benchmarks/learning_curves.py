@@ -48,6 +48,8 @@ def algo_spec(
             kwargs.update(lift_to="abstract")
         elif variant == "hpg_only":  # the acting policy learns through lifting only
             kwargs.update(hpg_update="hpg_only")
+        elif variant == "own_alpha":  # the abstract policy has its own learned temperature
+            kwargs.update(abstract_ent_coef="auto_0.01")
         elif variant == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
             policy_kwargs["abstract_action_dim"] = 1
         elif variant == "true":  # "DHPG + true (f, g)"
