@@ -101,6 +101,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--steps", type=int, default=10_000, help="agent steps of training")
     parser.add_argument("--eval-freq", type=int, default=2_000)
     parser.add_argument("--eval-episodes", type=int, default=3)
+    parser.add_argument("--learning-starts", type=int, default=1000, help="uniformly random steps before learning")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="demo_results", help="folder for the plot and the JSON results")
     args = parser.parse_args(argv)
@@ -112,7 +113,7 @@ def main(argv: list[str] | None = None) -> dict:
     env = make_vec_env(args.env, n_envs=1, seed=args.seed)
     eval_env = make_vec_env(args.env, n_envs=1, seed=args.seed + 1000)
     # A short CPU run: smaller warm-up and exploration schedule than the paper's 1M-frame budget.
-    kwargs = dict(learning_starts=1000, learning_rate=3e-4, seed=args.seed, verbose=0)
+    kwargs = dict(learning_starts=args.learning_starts, learning_rate=3e-4, seed=args.seed, verbose=0)
     if args.algo == "hpg_td3":
         kwargs.update(exploration_noise_steps=args.steps // 2)
     model = ALGOS[args.algo]("MlpPolicy", env, **kwargs)
