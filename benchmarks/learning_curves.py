@@ -12,6 +12,7 @@ IQM over seeds and its 95% CI (rliable).
 import argparse
 import json
 import multiprocessing as mp
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -97,9 +98,17 @@ def run(job: tuple) -> dict[str, Any]:
     elif class_name in ("SAC", "HomomorphicSAC"):
         kwargs["action_noise"] = make_noise(sac_noise, env.action_space.shape)
     model = cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, **kwargs)
-    callback = EvalCallback(eval_env, eval_freq=eval_freq, n_eval_episodes=eval_episodes, deterministic=True, verbose=0)
     start = time.time()
-    model.learn(steps, callback=callback)
+    with tempfile.TemporaryDirectory() as log_path:  # EvalCallback keeps its history only with a log_path
+        callback = EvalCallback(
+            eval_env,
+            eval_freq=eval_freq,
+            n_eval_episodes=eval_episodes,
+            deterministic=True,
+            log_path=log_path,
+            verbose=0,
+        )
+        model.learn(steps, callback=callback)
     logged = {k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
     return dict(
         env=env_id,
@@ -164,8 +173,9 @@ def main() -> None:
     args = parser.parse_args()
     name = args.name or f"learning_{args.env}_{'_'.join(args.algos)}"
 
+    true_homomorphism = json.loads(args.true_homomorphism) if args.true_homomorphism else None
     jobs = [
-        (args.env, algo, seed, args.steps, args.eval_freq, args.eval_episodes)
+        (args.env, algo, seed, args.steps, args.eval_freq, args.eval_episodes, args.sac_noise, true_homomorphism)
         for seed in args.seeds
         for algo in args.algos
     ]
