@@ -75,7 +75,7 @@ def make_noise(spec: str | None, action_shape: tuple[int, ...]):
 
 
 def run(job: tuple) -> dict[str, Any]:
-    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism = job
+    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism, hidden = job
     import torch as th
 
     th.set_num_threads(1)
@@ -88,6 +88,10 @@ def run(job: tuple) -> dict[str, Any]:
     from sb3_hpg import LinearNormalActionNoise
 
     class_name, kwargs, policy_kwargs = algo_spec(algo, steps, true_homomorphism)
+    if hidden:  # every MLP of every algorithm (actor, critic, and f, g, tau_bar, R_bar, Q_bar, pi_bar)
+        policy_kwargs = dict(policy_kwargs, net_arch=list(hidden))
+        if class_name.startswith("Homomorphic"):
+            policy_kwargs["homomorphism_net_arch"] = list(hidden)
     cls = getattr(sb3_hpg, class_name, None) or getattr(sb3, class_name)
     env = make_vec_env(env_id, n_envs=1, seed=seed)
     eval_env = make_vec_env(env_id, n_envs=1, seed=seed + 10_000)
@@ -166,6 +170,9 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--name", default=None, help="result file stem (default: learning_<env>_<algos>)")
+    parser.add_argument(
+        "--hidden", nargs="+", type=int, default=None, help="hidden sizes of every MLP (default 256 256)"
+    )
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
@@ -175,7 +182,17 @@ def main() -> None:
 
     true_homomorphism = json.loads(args.true_homomorphism) if args.true_homomorphism else None
     jobs = [
-        (args.env, algo, seed, args.steps, args.eval_freq, args.eval_episodes, args.sac_noise, true_homomorphism)
+        (
+            args.env,
+            algo,
+            seed,
+            args.steps,
+            args.eval_freq,
+            args.eval_episodes,
+            args.sac_noise,
+            true_homomorphism,
+            args.hidden,
+        )
         for seed in args.seeds
         for algo in args.algos
     ]
