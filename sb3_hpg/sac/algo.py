@@ -326,7 +326,13 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         self._record_homomorphic_logs(logs)
 
     def _critic_losses(self, batch: EncodedBatch) -> CriticLosses:
-        """SAC critic loss, homomorphism losses and abstract SAC critic loss of one batch (nothing stepped)."""
+        """
+        SAC critic loss, homomorphism losses and abstract SAC critic loss of one batch (nothing stepped).
+
+        SAC has no target actor: with the shared encoder, the next action a' ~ pi_up(. | s') is sampled from the
+        target encoder's features of o_{t+k} (the Polyak average of the online encoder), which saves a third
+        encoder pass per batch.
+        """
         policy = self.policy
         with th.no_grad():
             # Actual MDP: a' ~ pi_up(. | s'), soft n-step target
