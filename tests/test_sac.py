@@ -250,6 +250,8 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert loaded.abstract_actor is loaded.policy.abstract_actor
     assert loaded.lift_to == "both" and loaded.lifting_samples == 16
     loaded.learn(40, reset_num_timesteps=False)
+    no_env = HomomorphicSAC.load(tmp_path / "model.zip")  # inference without an env
+    np.testing.assert_array_equal(no_env.predict(observations, deterministic=True)[0], actions)
 
 
 def test_cnn_policy_defaults_just_work() -> None:

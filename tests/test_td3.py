@@ -269,6 +269,9 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert loaded.hpg_update == model.hpg_update and loaded.n_steps == model.n_steps
     loaded.learn(40, reset_num_timesteps=False)
     assert loaded.num_timesteps == 160
+    # without an env (inference), as rl-zoo3's enjoy does
+    no_env = HomomorphicTD3.load(tmp_path / "model.zip")
+    np.testing.assert_array_equal(no_env.predict(observations, deterministic=True)[0], actions)
 
 
 def test_seeding_is_reproducible() -> None:

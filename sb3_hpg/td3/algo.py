@@ -183,7 +183,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             augmentation_pad=augmentation_pad,
             single_critic=single_critic,
         )
-        if self.action_noise is None and self.action_space is not None:
+        if self.action_noise is None and getattr(self, "action_space", None) is not None:
             assert isinstance(self.action_space, spaces.Box)
             self.action_noise = LinearNormalActionNoise(
                 mean=np.zeros(self.action_space.shape, dtype=np.float32),
