@@ -1,0 +1,410 @@
+"""
+``sb3-hpg``: rl-zoo3's command line with the sb3_hpg algorithms registered.
+
+::
+
+    sb3-hpg train          [rl-zoo3 train flags]     # python -m rl_zoo3.train
+    sb3-hpg optimize       [rl-zoo3 train flags]     # the same with -optimize (Optuna search)
+    sb3-hpg enjoy          [rl-zoo3 enjoy flags]     # python -m rl_zoo3.enjoy
+    sb3-hpg record-video   [rl-zoo3 record flags]    # python -m rl_zoo3.record_video
+    sb3-hpg plot           [--save-dir DIR] [all_plots flags]   # rl_zoo3.plots.all_plots (evaluations)
+    sb3-hpg plot-train     [--save-dir DIR] [plot_train flags]  # rl_zoo3.plots.plot_train (training episodes)
+    sb3-hpg plot-from-file [plot_from_file flags]               # rl_zoo3.plots.plot_from_file
+    sb3-hpg hyperparams    [ALGO]                    # where the default yaml files are
+
+Every flag goes to rl-zoo3 unchanged, with these additions:
+
+- ``hpg_td3``, ``hpg_sac`` and ``drqv2`` (SB3 ``TD3`` under its own name) are valid ``--algo`` values and their
+  Optuna samplers are registered (:mod:`sb3_hpg.zoo.registration`); ``hpg_envs`` is always imported;
+- ``train`` / ``optimize`` without ``-conf`` use ``zoo_hyperparams/{algo}.yml`` for ``hpg_td3``, ``hpg_sac``,
+  ``td3``, ``sac`` and ``drqv2`` (rl-zoo3 would look in its own ``hyperparams/`` folder);
+- an env id that is not registered, a yaml file without an entry for the env, an unknown yaml key or a yaml
+  string that does not evaluate stop with a one-line message (exit status 2) before anything is built;
+- ``enjoy`` / ``record-video`` load off-policy models with a 64-transition replay buffer (rl-zoo3 asks for 1,
+  which n-step buffers refuse, and nothing for the algorithms it does not know: their saved 1e6); ``enjoy`` adds ``--no-render`` for envs without a
+  ``human`` render mode (all hpg_envs envs); ``record-video`` makes the env with the env kwargs the model was
+  trained with (the yaml's ``env_kwargs`` too, which rl-zoo3's script ignores) and records one episode when no
+  ``-n`` is given (rl-zoo3: 1000 steps; hpg_envs envs have no ``max_episode_steps`` in their spec, so the
+  episode length comes from the env);
+- ``plot`` / ``plot-train`` take ``--save-dir DIR``: save every figure there as PNG instead of showing it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import difflib
+import importlib
+import os
+import runpy
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from sb3_hpg.zoo.exp_manager import ZooConfigError
+from sb3_hpg.zoo.registration import (
+    ZOO_ALGOS,
+    default_config,
+    hyperparams_dir_candidates,
+    register,
+)
+
+PROG = "sb3-hpg"
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+@contextlib.contextmanager
+def _argv(prog: str, args: Sequence[str]) -> Iterator[None]:
+    saved = sys.argv
+    sys.argv = [prog, *args]
+    try:
+        yield
+    finally:
+        sys.argv = saved
+
+
+def _run(prog: str, function: Callable[[], Any], args: Sequence[str]) -> int:
+    """Run an rl-zoo3 entry point that parses ``sys.argv``; argparse exits become return codes."""
+    with _argv(prog, args):
+        try:
+            function()
+        except SystemExit as exit_:
+            return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
+    return 0
+
+
+def _peek(args: Sequence[str], *flags: str, nargs: str | None = None, action: str | None = None) -> Any:
+    """The value of one rl-zoo3 flag in ``args`` (``None`` if absent), without touching the rest."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    if action is not None:
+        parser.add_argument(*flags, dest="value", action=action, default=None)
+    else:
+        parser.add_argument(*flags, dest="value", nargs=nargs, default=None)
+    known, _ = parser.parse_known_args(list(args))
+    return known.value
+
+
+def _has(args: Sequence[str], *flags: str) -> bool:
+    return any(arg == flag or arg.startswith(flag + "=") for arg in args for flag in flags)
+
+
+def _import_gym_packages(args: Sequence[str]) -> None:
+    for module in _peek(args, "--gym-packages", nargs="+") or []:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise ZooConfigError(f"--gym-packages: cannot import {module!r} ({error})") from error
+
+
+def _check_env_id(env_id: str | None) -> None:
+    import gymnasium as gym
+
+    if env_id is None or env_id in gym.registry:
+        return
+    matches = difflib.get_close_matches(env_id, list(gym.registry), n=3)
+    hint = f"; did you mean {', '.join(matches)}?" if matches else ""
+    raise ZooConfigError(
+        f"--env {env_id}: not a registered gymnasium env id{hint} "
+        "(hpg_envs ids: DMC-{domain}-{task}[-pixels]-v0, Rotate-{object}-{level}-v0, MountainCar3D[-pixels]-v0; "
+        "other packages: --gym-packages MODULE)"
+    )
+
+
+#: Replay buffer size of models loaded by enjoy / record-video: rl-zoo3 asks for 1 transition, which an n-step
+#: buffer (NStepFrameStackReplayBuffer) refuses; 64 covers any n-step window and costs nothing (lazy storage)
+INFERENCE_BUFFER_SIZE = 64
+
+
+class _InferenceLoader:
+    """
+    Stands in for an off-policy algorithm class in rl-zoo3's enjoy / record_video scripts: ``load`` with a
+    small replay buffer (:data:`INFERENCE_BUFFER_SIZE`). rl-zoo3 loads the off-policy algorithms it knows with
+    ``buffer_size=1`` (too small for an n-step buffer) and the others (hpg_td3, hpg_sac, drqv2) with their
+    saved size (1e6).
+    """
+
+    def __init__(self, algo_class: type) -> None:
+        self.algo_class = algo_class
+
+    def load(self, path: str, **kwargs: Any) -> Any:
+        kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1)), INFERENCE_BUFFER_SIZE)
+        return self.algo_class.load(path, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.algo_class, name)
+
+
+@contextlib.contextmanager
+def _inference_loaders() -> Iterator[None]:
+    from rl_zoo3.utils import ALGOS
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    saved = {
+        algo: cls for algo, cls in ALGOS.items() if isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)
+    }
+    ALGOS.update({algo: _InferenceLoader(cls) for algo, cls in saved.items()})  # type: ignore[misc]
+    try:
+        yield
+    finally:
+        ALGOS.update(saved)
+
+
+def _prepare(args: Sequence[str]) -> None:
+    register()
+    _import_gym_packages(args)
+    _check_env_id(_peek(args, "--env"))
+
+
+# ---------------------------------------------------------------------------- commands
+
+
+def _with_default_conf(args: list[str]) -> list[str]:
+    if _has(args, "-conf", "--conf-file"):
+        return args
+    algo = _peek(args, "--algo") or "ppo"
+    if algo not in ZOO_ALGOS:
+        return args  # rl-zoo3's own algorithms keep rl-zoo3's default folder
+    path = default_config(algo)
+    if path is None:
+        searched = ", ".join(str(p) for p in hyperparams_dir_candidates())
+        raise ZooConfigError(
+            f"No default hyper-parameter file {algo}.yml found (searched {searched}); pass -conf FILE or set "
+            "SB3_HPG_HYPERPARAMS to the zoo_hyperparams folder of the sb3_hpg repository"
+        )
+    print(f"{PROG}: using {path} (pass -conf to use another file)")
+    return [*args, "-conf", str(path)]
+
+
+def cmd_train(args: list[str], prog: str = f"{PROG} train") -> int:
+    _prepare(args)
+    import rl_zoo3.train
+
+    return _run(prog, rl_zoo3.train.train, _with_default_conf(args))
+
+
+def cmd_optimize(args: list[str]) -> int:
+    if not _has(args, "-optimize", "--optimize-hyperparameters"):
+        args = [*args, "--optimize-hyperparameters"]
+    return cmd_train(args, prog=f"{PROG} optimize")
+
+
+def _env_has_render_mode(env_id: str, mode: str) -> bool:
+    import gymnasium as gym
+
+    spec = gym.spec(env_id)
+    try:
+        creator = (
+            gym.envs.registration.load_env_creator(spec.entry_point)
+            if isinstance(spec.entry_point, str)
+            else spec.entry_point
+        )
+    except Exception:
+        return True
+    return mode in getattr(creator, "metadata", {}).get("render_modes", [mode])
+
+
+def cmd_enjoy(args: list[str]) -> int:
+    _prepare(args)
+    import rl_zoo3.enjoy
+
+    env_id = _peek(args, "--env") or "CartPole-v1"
+    if not _has(args, "--no-render") and not _env_has_render_mode(env_id, "human"):
+        print(f"{PROG}: {env_id} has no 'human' render mode: running with --no-render (see record-video)")
+        args = [*args, "--no-render"]
+    with _inference_loaders():
+        return _run(f"{PROG} enjoy", rl_zoo3.enjoy.enjoy, args)
+
+
+def _trained_env_kwargs(args: Sequence[str]) -> dict[str, Any] | None:
+    """The env kwargs of the run record-video will load (config.yml, then args.yml, as rl-zoo3's enjoy)."""
+    import yaml
+    from huggingface_sb3 import EnvironmentName
+    from rl_zoo3.utils import get_model_path
+
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--env", type=EnvironmentName, default="CartPole-v1")
+    parser.add_argument("-f", "--folder", default="rl-trained-agents")
+    parser.add_argument("--algo", default="ppo")
+    parser.add_argument("--exp-id", default=0, type=int)
+    parser.add_argument("--load-best", action="store_true", default=False)
+    parser.add_argument("--load-checkpoint", type=int)
+    parser.add_argument("--load-last-checkpoint", action="store_true", default=False)
+    known, _ = parser.parse_known_args(list(args))
+    try:
+        _, _, log_path = get_model_path(
+            known.exp_id,
+            known.folder,
+            known.algo,
+            known.env,
+            known.load_best,
+            known.load_checkpoint,
+            known.load_last_checkpoint,
+        )
+    except (AssertionError, ValueError):
+        return None  # rl-zoo3 reports the missing model itself
+    env_kwargs: dict[str, Any] = {}
+    run_dir = Path(log_path) / known.env
+    config = run_dir / "config.yml"
+    if config.is_file():
+        with open(config) as file:
+            env_kwargs.update(yaml.load(file, Loader=yaml.UnsafeLoader).get("env_kwargs") or {})
+    args_file = run_dir / "args.yml"
+    if args_file.is_file():
+        with open(args_file) as file:
+            cli_env_kwargs = yaml.load(file, Loader=yaml.UnsafeLoader).get("env_kwargs")
+        if cli_env_kwargs is not None:
+            env_kwargs = dict(cli_env_kwargs)
+    return env_kwargs
+
+
+def episode_length(env_id: str, env_kwargs: dict[str, Any] | None = None, default: int = 1000) -> int:
+    """
+    Steps of one episode of ``env_id``: the ``TimeLimit`` of ``gymnasium.make`` if any, else the env's own
+    ``max_episode_steps`` attribute (hpg_envs: their specs have none, the envs truncate themselves), else ``default``.
+    """
+    import gymnasium as gym
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    try:
+        wrapper: Any = env
+        while isinstance(wrapper, gym.Wrapper):
+            if isinstance(wrapper, gym.wrappers.TimeLimit):
+                return int(wrapper._max_episode_steps)
+            wrapper = wrapper.env
+        steps = getattr(env.unwrapped, "max_episode_steps", None)
+        return int(steps) if steps else default
+    finally:
+        env.close()
+
+
+def cmd_record_video(args: list[str]) -> int:
+    _prepare(args)
+    env_id = _peek(args, "--env") or "CartPole-v1"
+    env_kwargs = None
+    if not _has(args, "--env-kwargs"):
+        env_kwargs = _trained_env_kwargs(args)
+        if env_kwargs:
+            args = [*args, "--env-kwargs", *(f"{key}:{value!r}" for key, value in env_kwargs.items())]
+    if not _has(args, "-n", "--n-timesteps"):
+        steps = episode_length(env_id, env_kwargs)
+        print(f"{PROG}: recording one episode of {env_id}: {steps} steps (-n to change)")
+        args = [*args, "-n", str(steps)]
+    with _inference_loaders():
+        return _run(f"{PROG} record-video", lambda: runpy.run_module("rl_zoo3.record_video", run_name="__main__"), args)
+
+
+def _save_figures(save_dir: str | None, function: Callable[[], Any], prog: str, args: list[str]) -> int:
+    import matplotlib
+
+    if save_dir is not None:
+        matplotlib.use("Agg", force=True)
+    from matplotlib import pyplot as plt
+
+    before = set(plt.get_fignums())
+    code = _run(prog, function, args)
+    if save_dir is not None and code == 0:
+        os.makedirs(save_dir, exist_ok=True)
+        for number in plt.get_fignums():
+            if number in before:
+                continue
+            figure = plt.figure(number)
+            name = "".join(c if c.isalnum() or c in "-_." else "_" for c in (figure.get_label() or f"figure_{number}"))
+            path = os.path.join(save_dir, f"{name}.png")
+            figure.savefig(path, bbox_inches="tight")
+            print(f"{PROG}: saved {path}")
+            plt.close(figure)
+    return code
+
+
+def _split_save_dir(args: list[str]) -> tuple[str | None, list[str]]:
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--save-dir", default=None)
+    known, rest = parser.parse_known_args(args)
+    return known.save_dir, rest
+
+
+def cmd_plot(args: list[str]) -> int:
+    register()
+    save_dir, args = _split_save_dir(args)
+    if save_dir is not None and not _has(args, "--no-display"):
+        args = [*args, "--no-display"]
+    from rl_zoo3.plots import all_plots
+
+    return _save_figures(save_dir, all_plots, f"{PROG} plot", args)
+
+
+def cmd_plot_train(args: list[str]) -> int:
+    register()
+    save_dir, args = _split_save_dir(args)
+    from rl_zoo3.plots import plot_train
+
+    return _save_figures(save_dir, plot_train, f"{PROG} plot-train", args)
+
+
+def cmd_plot_from_file(args: list[str]) -> int:
+    from rl_zoo3.plots import plot_from_file
+
+    return _run(f"{PROG} plot-from-file", plot_from_file, args)
+
+
+def cmd_hyperparams(args: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog=f"{PROG} hyperparams", description="Print the default yaml files")
+    parser.add_argument("algo", nargs="?", choices=ZOO_ALGOS)
+    try:
+        known = parser.parse_args(args)
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
+    for algo in [known.algo] if known.algo else ZOO_ALGOS:
+        path = default_config(algo)
+        print(f"{algo}: {path if path else 'not found'}")
+    return 0
+
+
+COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
+    "train": (cmd_train, "train an agent (rl_zoo3.train)"),
+    "optimize": (cmd_optimize, "hyper-parameter search with Optuna (rl_zoo3.train -optimize)"),
+    "enjoy": (cmd_enjoy, "run / evaluate a trained agent (rl_zoo3.enjoy)"),
+    "record-video": (cmd_record_video, "record a video of a trained agent (rl_zoo3.record_video)"),
+    "plot": (cmd_plot, "evaluation curves of several algorithms (rl_zoo3.plots.all_plots) [--save-dir DIR]"),
+    "plot-train": (cmd_plot_train, "training curves from the monitor files (rl_zoo3.plots.plot_train) [--save-dir DIR]"),
+    "plot-from-file": (cmd_plot_from_file, "plots from an all_plots pickle (rl_zoo3.plots.plot_from_file)"),
+    "hyperparams": (cmd_hyperparams, "print the paths of the default yaml files"),
+}
+
+
+def usage() -> str:
+    lines = [f"usage: {PROG} COMMAND [rl-zoo3 flags ...]", "", "commands:"]
+    lines += [f"  {name:<15} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += [
+        "",
+        f"'{PROG} COMMAND -h' lists the flags of a command (rl-zoo3's own). Algorithms added to rl-zoo3: "
+        "hpg_td3, hpg_sac, drqv2;",
+        "default -conf for hpg_td3, hpg_sac, td3, sac, drqv2: zoo_hyperparams/{algo}.yml.",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sb3-hpg`` (and ``python -m sb3_hpg.zoo``); returns the exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0 if args else 2
+    command, rest = args[0], args[1:]
+    if command not in COMMANDS:
+        matches = difflib.get_close_matches(command, list(COMMANDS), n=1)
+        hint = f" (did you mean {matches[0]!r}?)" if matches else ""
+        print(f"{PROG}: error: unknown command {command!r}{hint}\n\n{usage()}", file=sys.stderr)
+        return 2
+    try:
+        return COMMANDS[command][0](rest)
+    except ZooConfigError as error:
+        print(f"{PROG} {command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
