@@ -142,9 +142,7 @@ def _inference_loaders() -> Iterator[None]:
     from rl_zoo3.utils import ALGOS
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-    saved = {
-        algo: cls for algo, cls in ALGOS.items() if isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)
-    }
+    saved = {algo: cls for algo, cls in ALGOS.items() if isinstance(cls, type) and issubclass(cls, OffPolicyAlgorithm)}
     ALGOS.update({algo: _InferenceLoader(cls) for algo, cls in saved.items()})  # type: ignore[misc]
     try:
         yield
@@ -369,7 +367,10 @@ COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "enjoy": (cmd_enjoy, "run / evaluate a trained agent (rl_zoo3.enjoy)"),
     "record-video": (cmd_record_video, "record a video of a trained agent (rl_zoo3.record_video)"),
     "plot": (cmd_plot, "evaluation curves of several algorithms (rl_zoo3.plots.all_plots) [--save-dir DIR]"),
-    "plot-train": (cmd_plot_train, "training curves from the monitor files (rl_zoo3.plots.plot_train) [--save-dir DIR]"),
+    "plot-train": (
+        cmd_plot_train,
+        "training curves from the monitor files (rl_zoo3.plots.plot_train) [--save-dir DIR]",
+    ),
     "plot-from-file": (cmd_plot_from_file, "plots from an all_plots pickle (rl_zoo3.plots.plot_from_file)"),
     "hyperparams": (cmd_hyperparams, "print the paths of the default yaml files"),
 }

@@ -194,7 +194,12 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> Non
         if buffer_class is not None:
             names, var_keyword = _parameters(buffer_class)
             if not var_keyword:
-                _check_keys(buffer_kwargs, names - _BUFFER_BUILT_IN, f"replay_buffer_kwargs key of {buffer_class.__name__}", where)
+                _check_keys(
+                    buffer_kwargs,
+                    names - _BUFFER_BUILT_IN,
+                    f"replay_buffer_kwargs key of {buffer_class.__name__}",
+                    where,
+                )
 
 
 def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None, where: str) -> None:
@@ -205,7 +210,11 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any] | None, where: str)
         raise ZooConfigError(f"env_kwargs in {where} must be a dict, got {env_kwargs!r}")
     spec = gym.spec(env_id)
     try:
-        creator = gym.envs.registration.load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
+        creator = (
+            gym.envs.registration.load_env_creator(spec.entry_point)
+            if isinstance(spec.entry_point, str)
+            else spec.entry_point
+        )
     except Exception:  # let gymnasium report an entry point that does not import
         return
     names, var_keyword = _parameters(creator)

@@ -69,13 +69,13 @@ def register() -> None:
     global _registered
     if _registered:
         return
-    import hpg_envs  # noqa: F401  (registers the environment ids)
     import rl_zoo3.exp_manager
     import rl_zoo3.hyperparams_opt
     import rl_zoo3.train
     import rl_zoo3.utils
     from stable_baselines3 import TD3
 
+    import hpg_envs  # noqa: F401  (registers the environment ids)
     from sb3_hpg.zoo import hyperparams_opt
     from sb3_hpg.zoo.exp_manager import HPGExperimentManager, install_sampler_wrappers
 
