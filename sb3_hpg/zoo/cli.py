@@ -40,6 +40,7 @@ import runpy
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from sb3_hpg.zoo.exp_manager import ZooConfigError
@@ -131,7 +132,16 @@ class _InferenceLoader:
 
     def load(self, path: str, **kwargs: Any) -> Any:
         kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1)), INFERENCE_BUFFER_SIZE)
-        return self.algo_class.load(path, **kwargs)
+        if kwargs.get("env") is not None or hasattr(self.algo_class, "action_space"):
+            return self.algo_class.load(path, **kwargs)
+        # Work-around: HomomorphicTD3.__init__ reads self.action_space, which SB3 sets only when an env is given,
+        # so HomomorphicTD3.load(path) without env fails (rl-zoo3's enjoy loads without env). A class-level
+        # default of None lets __init__ through; load() then sets the instance's spaces (and the saved noise).
+        self.algo_class.action_space = None
+        try:
+            return self.algo_class.load(path, **kwargs)
+        finally:
+            del self.algo_class.action_space
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.algo_class, name)
@@ -212,13 +222,17 @@ def cmd_enjoy(args: list[str]) -> int:
     if not _has(args, "--no-render") and not _env_has_render_mode(env_id, "human"):
         print(f"{PROG}: {env_id} has no 'human' render mode: running with --no-render (see record-video)")
         args = [*args, "--no-render"]
+    _model_run_dir(args)
     with _inference_loaders():
         return _run(f"{PROG} enjoy", rl_zoo3.enjoy.enjoy, args)
 
 
-def _trained_env_kwargs(args: Sequence[str]) -> dict[str, Any] | None:
-    """The env kwargs of the run record-video will load (config.yml, then args.yml, as rl-zoo3's enjoy)."""
-    import yaml
+def _model_run_dir(args: Sequence[str]) -> Path | None:
+    """
+    The run folder (``<folder>/<algo>/<env>_<id>/<env>``) that enjoy / record-video will load, found as rl-zoo3
+    does; a missing model raises :class:`ZooConfigError` (``None`` for rl-zoo3's ``rl-trained-agents`` default
+    folder, where rl-zoo3's enjoy may download the model).
+    """
     from huggingface_sb3 import EnvironmentName
     from rl_zoo3.utils import get_model_path
 
@@ -241,10 +255,22 @@ def _trained_env_kwargs(args: Sequence[str]) -> dict[str, Any] | None:
             known.load_checkpoint,
             known.load_last_checkpoint,
         )
-    except (AssertionError, ValueError):
-        return None  # rl-zoo3 reports the missing model itself
+    except (AssertionError, ValueError) as error:
+        if "rl-trained-agents" in known.folder:
+            return None
+        raise ZooConfigError(
+            f"no trained {known.algo} model for {known.env.gym_id} in {known.folder}: {error}"
+        ) from error
+    return Path(log_path) / known.env
+
+
+def _trained_env_kwargs(run_dir: Path | None) -> dict[str, Any] | None:
+    """The env kwargs of a trained run: its config.yml ``env_kwargs``, replaced by args.yml's (as rl-zoo3's enjoy)."""
+    import yaml
+
+    if run_dir is None:
+        return None
     env_kwargs: dict[str, Any] = {}
-    run_dir = Path(log_path) / known.env
     config = run_dir / "config.yml"
     if config.is_file():
         with open(config) as file:
@@ -281,9 +307,10 @@ def episode_length(env_id: str, env_kwargs: dict[str, Any] | None = None, defaul
 def cmd_record_video(args: list[str]) -> int:
     _prepare(args)
     env_id = _peek(args, "--env") or "CartPole-v1"
+    run_dir = _model_run_dir(args)
     env_kwargs = None
     if not _has(args, "--env-kwargs"):
-        env_kwargs = _trained_env_kwargs(args)
+        env_kwargs = _trained_env_kwargs(run_dir)
         if env_kwargs:
             args = [*args, "--env-kwargs", *(f"{key}:{value!r}" for key, value in env_kwargs.items())]
     if not _has(args, "-n", "--n-timesteps"):
@@ -292,6 +319,26 @@ def cmd_record_video(args: list[str]) -> int:
         args = [*args, "-n", str(steps)]
     with _inference_loaders():
         return _run(f"{PROG} record-video", lambda: runpy.run_module("rl_zoo3.record_video", run_name="__main__"), args)
+
+
+def _import_plots() -> ModuleType:
+    """
+    ``rl_zoo3.plots``. rl-zoo3 imports rliable optionally (``except ImportError``), but a broken rliable install
+    fails with other errors (e.g. arch 7.2 with pandas 3: ``TypeError`` at import): then retry without rliable
+    (its plots, ``plot-from-file -r/-iqm/-vs``, are disabled) instead of failing every plot command.
+    """
+    try:
+        return importlib.import_module("rl_zoo3.plots")
+    except ImportError:
+        raise
+    except Exception as error:
+        print(
+            f"{PROG}: warning: rliable could not be imported ({type(error).__name__}: {error}); rliable plots are off"
+        )
+        for name in [n for n in sys.modules if n == "rl_zoo3.plots" or n.startswith("rl_zoo3.plots.")]:
+            del sys.modules[name]
+        sys.modules["rliable"] = None  # type: ignore[assignment]  # makes `from rliable import ...` an ImportError
+        return importlib.import_module("rl_zoo3.plots")
 
 
 def _save_figures(save_dir: str | None, function: Callable[[], Any], prog: str, args: list[str]) -> int:
@@ -329,23 +376,17 @@ def cmd_plot(args: list[str]) -> int:
     save_dir, args = _split_save_dir(args)
     if save_dir is not None and not _has(args, "--no-display"):
         args = [*args, "--no-display"]
-    from rl_zoo3.plots import all_plots
-
-    return _save_figures(save_dir, all_plots, f"{PROG} plot", args)
+    return _save_figures(save_dir, _import_plots().all_plots, f"{PROG} plot", args)
 
 
 def cmd_plot_train(args: list[str]) -> int:
     register()
     save_dir, args = _split_save_dir(args)
-    from rl_zoo3.plots import plot_train
-
-    return _save_figures(save_dir, plot_train, f"{PROG} plot-train", args)
+    return _save_figures(save_dir, _import_plots().plot_train, f"{PROG} plot-train", args)
 
 
 def cmd_plot_from_file(args: list[str]) -> int:
-    from rl_zoo3.plots import plot_from_file
-
-    return _run(f"{PROG} plot-from-file", plot_from_file, args)
+    return _run(f"{PROG} plot-from-file", _import_plots().plot_from_file, args)
 
 
 def cmd_hyperparams(args: list[str]) -> int:

@@ -102,6 +102,10 @@ def _check_keys(keys: Iterable[str], valid: set[str], what: str, where: str) -> 
         raise ZooConfigError(f"Unknown {what} in {where}: {details}. Valid: {', '.join(sorted(valid))}")
 
 
+def _where(key: str, where: str, overrides: Iterable[str]) -> str:
+    return "-params" if key in overrides else where
+
+
 def eval_in_zoo_namespace(value: str, key: str, where: str) -> Any:
     """Evaluate a yaml string as rl-zoo3 does (``eval`` in ``rl_zoo3.exp_manager``'s globals)."""
     try:
@@ -136,24 +140,32 @@ def resolve_policy_class(algo_class: type, policy: Any, where: str) -> type | No
     return aliases[policy]
 
 
-def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> None:
+def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str, overrides: Iterable[str] = ()) -> None:
     """
     Check one yaml entry (after ``-params``) against the constructors it will be passed to.
 
     :param algo: rl-zoo3 algorithm name (a key of ``ALGOS``)
     :param hyperparams: the entry, as read by ``read_hyperparameters``
     :param where: where the entry comes from, for the messages
+    :param overrides: the keys set on the command line (``-params``), named as such in the messages
     :raises ZooConfigError: unknown or misplaced key, unknown policy, string that does not evaluate
     """
+    overrides = set(overrides)
     if not isinstance(hyperparams, dict):
         raise ZooConfigError(f"The entry in {where} must be a mapping of hyper-parameters, got {hyperparams!r}")
     algo_class = ALGOS[algo]
     for key, flag in RESERVED_KEYS.items():
         if key in hyperparams:
-            raise ZooConfigError(f"{key!r} in {where} is set by rl-zoo3's command line ({flag}); remove it there")
+            raise ZooConfigError(
+                f"{key!r} in {_where(key, where, overrides)} is set by rl-zoo3's own command-line flag {flag}; "
+                "remove it there"
+            )
     algo_keys, _ = _parameters(algo_class.__init__)
     algo_keys -= {"self", "_init_setup_model", *RESERVED_KEYS}
-    _check_keys(hyperparams, algo_keys | ZOO_KEYS | LINEAR_NOISE_KEYS, f"{algo} hyper-parameter", where)
+    valid = algo_keys | ZOO_KEYS | LINEAR_NOISE_KEYS
+    for origin in sorted({_where(key, where, overrides) for key in hyperparams}):
+        keys = [key for key in hyperparams if _where(key, where, overrides) == origin]
+        _check_keys(keys, valid, f"{algo} hyper-parameter", origin)
     if "policy" not in hyperparams:
         raise ZooConfigError(f"{where} does not set 'policy' (e.g. policy: MlpPolicy or CnnPolicy)")
     if "n_timesteps" not in hyperparams:
@@ -169,28 +181,33 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> Non
         for key in LINEAR_NOISE_KEYS & set(hyperparams):
             raise ZooConfigError(f"{key!r} in {where} is only used with noise_type: linear-normal")
 
-    policy_class = resolve_policy_class(algo_class, hyperparams["policy"], where)
+    policy_class = resolve_policy_class(algo_class, hyperparams["policy"], _where("policy", where, overrides))
     policy_kwargs = hyperparams.get("policy_kwargs")
+    origin = _where("policy_kwargs", where, overrides)
     if isinstance(policy_kwargs, str):
-        policy_kwargs = eval_in_zoo_namespace(policy_kwargs, "policy_kwargs", where)
+        policy_kwargs = eval_in_zoo_namespace(policy_kwargs, "policy_kwargs", origin)
     if policy_kwargs is not None:
         if not isinstance(policy_kwargs, dict):
-            raise ZooConfigError(f"policy_kwargs in {where} must be a dict, got {policy_kwargs!r}")
+            raise ZooConfigError(f"policy_kwargs in {origin} must be a dict, got {policy_kwargs!r}")
         names, var_keyword = _parameters(policy_class)
         if not var_keyword:
-            _check_keys(policy_kwargs, names - _POLICY_BUILT_IN, f"policy_kwargs key of {policy_class.__name__}", where)
+            _check_keys(
+                policy_kwargs, names - _POLICY_BUILT_IN, f"policy_kwargs key of {policy_class.__name__}", origin
+            )
 
     buffer_class = hyperparams.get("replay_buffer_class")
+    origin = _where("replay_buffer_class", where, overrides)
     if isinstance(buffer_class, str):
-        buffer_class = eval_in_zoo_namespace(buffer_class, "replay_buffer_class", where)
+        buffer_class = eval_in_zoo_namespace(buffer_class, "replay_buffer_class", origin)
     if buffer_class is not None and not isinstance(buffer_class, type):
-        raise ZooConfigError(f"replay_buffer_class in {where} must be a class, got {buffer_class!r}")
+        raise ZooConfigError(f"replay_buffer_class in {origin} must be a class, got {buffer_class!r}")
     buffer_kwargs = hyperparams.get("replay_buffer_kwargs")
+    origin = _where("replay_buffer_kwargs", where, overrides)
     if isinstance(buffer_kwargs, str):
-        buffer_kwargs = eval_in_zoo_namespace(buffer_kwargs, "replay_buffer_kwargs", where)
+        buffer_kwargs = eval_in_zoo_namespace(buffer_kwargs, "replay_buffer_kwargs", origin)
     if buffer_kwargs is not None:
         if not isinstance(buffer_kwargs, dict):
-            raise ZooConfigError(f"replay_buffer_kwargs in {where} must be a dict, got {buffer_kwargs!r}")
+            raise ZooConfigError(f"replay_buffer_kwargs in {origin} must be a dict, got {buffer_kwargs!r}")
         if buffer_class is not None:
             names, var_keyword = _parameters(buffer_class)
             if not var_keyword:
@@ -198,7 +215,7 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> Non
                     buffer_kwargs,
                     names - _BUFFER_BUILT_IN,
                     f"replay_buffer_kwargs key of {buffer_class.__name__}",
-                    where,
+                    origin,
                 )
 
 
@@ -316,7 +333,7 @@ class HPGExperimentManager(ExperimentManager):
         hyperparams, saved_hyperparams = super().read_hyperparameters()
         self._merge_trial_policy_kwargs(hyperparams, saved_hyperparams)
         where = f"{self.config} [{self.env_name.gym_id}]"
-        check_hyperparams(self.algo, hyperparams, where)
+        check_hyperparams(self.algo, hyperparams, where, overrides=self.custom_hyperparams or ())
         env_kwargs = hyperparams.get("env_kwargs") or self.env_kwargs
         check_env_kwargs(self.env_name.gym_id, env_kwargs, where if hyperparams.get("env_kwargs") else "--env-kwargs")
         if self._eval_env_kwargs_args:
