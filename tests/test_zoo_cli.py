@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+import torch as th
 import yaml
 
 from sb3_hpg.zoo.cli import main
@@ -43,6 +44,15 @@ TINY_BY_ALGO = {
 SLOW_DMC_KWARGS = {"pixels": PIXEL_ENV_KWARGS, "states": ["max_episode_steps:10"]}
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny networks: one thread is faster, and it does not spin against other processes on a shared CPU."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
 def pixel_env() -> gym.Env:
     return gym.make(PIXEL_ENV, height=32, width=32, render_quality="fastest")
 
@@ -53,6 +63,7 @@ def subprocess_env() -> dict[str, str]:
     paths = [str(REPO), str(REPO / "envs"), env.get("PYTHONPATH", "")]
     env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
     env.setdefault("MUJOCO_GL", "egl")
+    env["OMP_NUM_THREADS"] = "1"  # see one_torch_thread
     return env
 
 

@@ -1,0 +1,355 @@
+"""
+The ``zoo_hyperparams/`` files and the Optuna search spaces: every entry loads through rl-zoo3's own
+pre-processing (the sb3-hpg experiment manager) and builds its model on its env (pixel envs at 32x32, fastest
+rendering, small buffer) for one step; a sample trains a few gradient steps; the settings shared by all
+algorithms are the same for every env id; the paper's values are where they should be.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+import torch as th
+import yaml
+from stable_baselines3.common.env_util import make_vec_env
+
+import hpg_envs
+from sb3_hpg import DrQv2Encoder, HomomorphicSAC, HomomorphicTD3, LinearNormalActionNoise, NStepFrameStackReplayBuffer
+from sb3_hpg.zoo import hyperparams_opt
+from sb3_hpg.zoo.exp_manager import HPGExperimentManager, ZooConfigError, check_hyperparams
+from sb3_hpg.zoo.registration import ZOO_ALGOS, default_config, hyperparams_dir, hyperparams_dir_candidates, register
+
+register()
+from rl_zoo3.utils import ALGOS  # noqa: E402  (after register: hpg_td3 / hpg_sac / drqv2 are in it)
+
+REPO = Path(__file__).resolve().parents[1]
+#: SPEC section 4: the authors' configs list 19 tasks (the text says 20), minus finger turn_hard and reacher hard
+PAPER_PIXEL_TASKS = [
+    ("cartpole", "balance"),
+    ("cartpole", "balance_sparse"),
+    ("cartpole", "swingup"),
+    ("cartpole", "swingup_sparse"),
+    ("cheetah", "run"),
+    ("ball_in_cup", "catch"),
+    ("finger", "spin"),
+    ("finger", "turn_easy"),
+    ("hopper", "stand"),
+    ("hopper", "hop"),
+    ("pendulum", "swingup"),
+    ("quadruped", "walk"),
+    ("quadruped", "run"),
+    ("reacher", "easy"),
+    ("walker", "stand"),
+    ("walker", "walk"),
+    ("walker", "run"),
+]
+DMC_PIXEL_IDS = [hpg_envs.dmc_env_id(d, t, pixels=True) for d, t in PAPER_PIXEL_TASKS]
+DMC_STATE_IDS = [hpg_envs.dmc_env_id(d, t) for d, t in PAPER_PIXEL_TASKS]
+PIXEL_IDS = [*DMC_PIXEL_IDS, *hpg_envs.ROTATE_IDS, "MountainCar3D-pixels-v0"]
+STATE_IDS = [*DMC_STATE_IDS, "MountainCar3D-v0"]
+EXPECTED_IDS = {algo: set(PIXEL_IDS) | (set() if algo == "drqv2" else set(STATE_IDS)) for algo in ZOO_ALGOS}
+SMALL_PIXELS = {"height": 32, "width": 32}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny networks: one thread is faster, and it does not spin against other processes on a shared CPU."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+@functools.cache
+def load_yaml(algo: str) -> dict:
+    with open(default_config(algo)) as file:
+        return yaml.safe_load(file)
+
+
+def env_ids(algo: str) -> list[str]:
+    return [key for key in load_yaml(algo) if not key.startswith("_")]
+
+
+def is_pixels(env_id: str) -> bool:
+    return "pixels" in env_id or env_id.startswith("Rotate")
+
+
+def small_env_kwargs(env_id: str) -> dict:
+    if not is_pixels(env_id):
+        return {}
+    return SMALL_PIXELS if env_id.startswith("MountainCar") else {**SMALL_PIXELS, "render_quality": "fastest"}
+
+
+def manager(algo: str, env_id: str, tmp_path: Path, **overrides) -> HPGExperimentManager:
+    return HPGExperimentManager(
+        argparse.Namespace(),
+        algo,
+        env_id,
+        str(tmp_path),
+        hyperparams=overrides,
+        env_kwargs=small_env_kwargs(env_id),
+        config=str(default_config(algo)),
+        eval_freq=-1,
+        verbose=0,
+        seed=0,
+    )
+
+
+def build(algo: str, env_id: str, venv, tmp_path: Path, **overrides):
+    """rl-zoo3's path from the yaml entry to the model: read (+ checks), pre-process, noise, construct."""
+    exp = manager(algo, env_id, tmp_path, **overrides)
+    hyperparams, saved = exp.read_hyperparameters()
+    hyperparams, *_ = exp._preprocess_hyperparams(hyperparams)
+    hyperparams = exp._preprocess_action_noise(hyperparams, saved, venv)
+    return ALGOS[algo](env=venv, seed=0, verbose=0, device="cpu", **hyperparams)
+
+
+def effective_settings(algo: str, entry: dict) -> dict:
+    """The settings every algorithm shares, normalised (n-step on the algorithm or on the buffer)."""
+    policy_kwargs = eval(entry["policy_kwargs"], {"DrQv2Encoder": DrQv2Encoder})
+    buffer_kwargs = eval(entry.get("replay_buffer_kwargs", "{}"))
+    n_steps = entry["n_steps"] if algo.startswith("hpg_") else buffer_kwargs["n_steps"]
+    if not algo.startswith("hpg_"):
+        assert entry["replay_buffer_class"] == "NStepFrameStackReplayBuffer" and "n_steps" not in entry
+        assert buffer_kwargs["gamma"] == entry["gamma"]
+    extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs", {}))
+    extractor_kwargs.pop("augment_pad", None)  # drqv2's augmentation: by algorithm
+    keys = ["n_timesteps", "policy", "learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma"]
+    keys += ["train_freq", "gradient_steps"]
+    return {
+        **{key: entry[key] for key in keys},
+        "n_steps": n_steps,
+        "net_arch": policy_kwargs["net_arch"],
+        "features_extractor_class": policy_kwargs.get("features_extractor_class"),
+        "features_extractor_kwargs": extractor_kwargs,
+        "env_kwargs": entry.get("env_kwargs"),
+    }
+
+
+# ---------------------------------------------------------------------------- the files
+
+
+def test_files_are_found_and_hold_the_expected_env_ids():
+    assert hyperparams_dir() == REPO / "zoo_hyperparams"
+    for algo in ZOO_ALGOS:
+        assert default_config(algo) == REPO / "zoo_hyperparams" / f"{algo}.yml"
+        ids = env_ids(algo)
+        assert len(ids) == len(set(ids))
+        assert set(ids) == EXPECTED_IDS[algo], algo
+        for env_id in ids:
+            assert env_id in gym.registry
+    assert len(DMC_PIXEL_IDS) == 17
+    assert default_config("ppo") is None
+
+
+def test_lookup_order(tmp_path, monkeypatch):
+    (tmp_path / "hpg_sac.yml").write_text("{}\n")
+    monkeypatch.setenv("SB3_HPG_HYPERPARAMS", str(tmp_path))
+    assert hyperparams_dir_candidates()[0] == tmp_path
+    assert default_config("hpg_sac") == tmp_path / "hpg_sac.yml"  # the user's folder first
+    assert default_config("hpg_td3") == REPO / "zoo_hyperparams" / "hpg_td3.yml"  # then the repository's
+
+
+def test_shared_settings_are_identical_across_algorithms():
+    files = {algo: load_yaml(algo) for algo in ZOO_ALGOS}
+    for env_id in set().union(*EXPECTED_IDS.values()):
+        settings = {
+            algo: effective_settings(algo, entries[env_id]) for algo, entries in files.items() if env_id in entries
+        }
+        reference = settings["hpg_td3"]
+        for algo, value in settings.items():
+            assert value == reference, (env_id, algo)
+
+
+def test_paper_hyperparameters():
+    for algo in ZOO_ALGOS:
+        entries = load_yaml(algo)
+        for env_id in EXPECTED_IDS[algo]:
+            settings = effective_settings(algo, entries[env_id])
+            walker = "-walker-" in env_id
+            assert settings["learning_rate"] == 1e-4 and settings["buffer_size"] == 1_000_000
+            assert settings["learning_starts"] == 2000 and settings["tau"] == 0.01 and settings["gamma"] == 0.99
+            assert settings["batch_size"] == (512 if walker else 256)
+            assert settings["n_steps"] == (1 if walker else 3)
+            assert settings["net_arch"] == [256, 256]
+            assert settings["n_timesteps"] == (100_000 if env_id.startswith("MountainCar") else 500_000)
+            pixels = is_pixels(env_id)
+            assert settings["policy"] == ("CnnPolicy" if pixels else "MlpPolicy")
+            assert settings["features_extractor_class"] is (DrQv2Encoder if pixels else None)
+            assert settings["features_extractor_kwargs"] == ({"features_dim": 50} if pixels else {})
+    for env_id in EXPECTED_IDS["hpg_sac"]:
+        entry = load_yaml("hpg_sac")[env_id]
+        assert entry["ent_coef"] == "auto_0.01" and entry["ent_coef_learning_rate"] == 0.1
+        assert entry["lifting_coef"] == 100 and entry["lifting_samples"] == 100 and entry["target_entropy"] == "auto"
+        assert entry["policy_delay"] == 2 and entry["target_update_interval"] == 2
+    for algo in ("hpg_td3", "td3", "drqv2"):
+        for env_id in EXPECTED_IDS[algo]:
+            entry = load_yaml(algo)[env_id]
+            assert entry["policy_delay"] == 2 and entry["target_noise_clip"] == 0.3
+            if algo == "hpg_td3":
+                assert (entry["exploration_noise_initial"], entry["exploration_noise_final"]) == (1.0, 0.1)
+                assert entry["exploration_noise_steps"] == 100_000
+            else:
+                assert entry["noise_type"] == "linear-normal" and entry["noise_std"] == 1.0
+                assert (entry["noise_std_final"], entry["noise_std_schedule_steps"]) == (0.1, 100_000)
+    for env_id in EXPECTED_IDS["drqv2"]:
+        assert "augment_pad=4" in load_yaml("drqv2")[env_id]["policy_kwargs"]
+
+
+# ---------------------------------------------------------------------------- every entry builds
+
+
+def test_every_entry_builds_its_model_and_steps(tmp_path):
+    """~220 entries: each through rl-zoo3's pre-processing to a model on its env, one env step (learn(1))."""
+    by_env: dict[str, list[str]] = {}
+    for algo in ZOO_ALGOS:
+        for env_id in env_ids(algo):
+            by_env.setdefault(env_id, []).append(algo)
+    built = 0
+    for env_id, algos in by_env.items():
+        venv = make_vec_env(lambda env_id=env_id: gym.make(env_id, **small_env_kwargs(env_id)), n_envs=1, seed=0)
+        for algo in algos:
+            model = build(algo, env_id, venv, tmp_path, buffer_size=1000)
+            model.learn(1)
+            assert model.num_timesteps == 1
+            check_model(algo, env_id, model)
+            built += 1
+        venv.close()
+    assert built == sum(len(EXPECTED_IDS[algo]) for algo in ZOO_ALGOS)
+
+
+def check_model(algo: str, env_id: str, model) -> None:
+    pixels = is_pixels(env_id)
+    assert type(model) is ALGOS[algo]
+    assert isinstance(model.replay_buffer, NStepFrameStackReplayBuffer)
+    extractor = model.policy.critic.features_extractor
+    assert isinstance(extractor, DrQv2Encoder) == pixels
+    if pixels:
+        assert extractor.features_dim == 50 and extractor.augment_pad == (4 if algo == "drqv2" else 0)
+        if algo.startswith("hpg_"):
+            assert model.augment_images  # the DHPG algorithms augment each batch themselves
+    if algo in ("td3", "drqv2"):
+        assert isinstance(model.action_noise, LinearNormalActionNoise)
+    if algo.startswith("hpg_"):
+        assert model.policy.abstract_state_dim == 50
+        assert model.policy.abstract_action_dim == model.action_space.shape[0]
+
+
+SAMPLE = [
+    ("hpg_td3", "DMC-walker-walk-pixels-v0"),
+    ("hpg_sac", "Rotate-ellipsoid-hard-v0"),
+    ("hpg_td3", "MountainCar3D-v0"),
+    ("hpg_sac", "DMC-quadruped-run-v0"),
+    ("td3", "DMC-cheetah-run-pixels-v0"),
+    ("sac", "MountainCar3D-pixels-v0"),
+    ("drqv2", "Rotate-box-medium-v0"),
+]
+
+
+@pytest.mark.parametrize(("algo", "env_id"), SAMPLE)
+def test_sample_entries_train(algo, env_id, tmp_path):
+    venv = make_vec_env(lambda: gym.make(env_id, **small_env_kwargs(env_id)), n_envs=1, seed=0)
+    overrides = {"buffer_size": 200, "learning_starts": 8, "batch_size": 4}
+    if algo == "hpg_sac":
+        overrides["lifting_samples"] = 4
+    model = build(algo, env_id, venv, tmp_path, **overrides)
+    model.learn(12)
+    assert model._n_updates == 4
+    values = model.logger.name_to_value
+    assert np.isfinite(values["train/critic_loss"])
+    if algo.startswith("hpg_"):
+        assert np.isfinite(values["train/value_equivalence_error"])
+    expected_n_steps = 1 if "-walker-" in env_id else 3
+    assert model.replay_buffer.n_steps == expected_n_steps
+    venv.close()
+
+
+# ---------------------------------------------------------------------------- checks
+
+
+def test_check_hyperparams_messages():
+    entry = load_yaml("hpg_td3")["MountainCar3D-v0"]
+    check_hyperparams("hpg_td3", entry, "here")
+    with pytest.raises(ZooConfigError, match=r"'lifting_coef'"):
+        check_hyperparams("hpg_td3", {**entry, "lifting_coef": 1.0}, "here")  # an hpg_sac key
+    with pytest.raises(ZooConfigError, match=r"in -params: 'lax_los_coef'.*did you mean 'lax_loss_coef'"):
+        check_hyperparams("hpg_td3", {**entry, "lax_los_coef": 1.0}, "here", overrides={"lax_los_coef"})
+    with pytest.raises(ZooConfigError, match=r"'tensorboard_log' .* -tb"):
+        check_hyperparams("hpg_td3", {**entry, "tensorboard_log": "x"}, "here")
+    with pytest.raises(ZooConfigError, match=r"noise_std_final.* only used with noise_type: linear-normal"):
+        check_hyperparams("sac", {**load_yaml("sac")["MountainCar3D-v0"], "noise_std_final": 0.1}, "here")
+    with pytest.raises(ZooConfigError, match=r"replay_buffer_kwargs key of NStepFrameStackReplayBuffer.*'n_step'"):
+        check_hyperparams(
+            "td3", {**load_yaml("td3")["MountainCar3D-v0"], "replay_buffer_kwargs": "dict(n_step=3)"}, "x"
+        )
+    with pytest.raises(ZooConfigError, match=r"does not set 'policy'"):
+        check_hyperparams("td3", {"n_timesteps": 10}, "here")
+    # both spellings of the classes evaluate
+    for spelling in ("DrQv2Encoder", "sb3_hpg.DrQv2Encoder"):
+        pixel_entry = {**load_yaml("td3")["MountainCar3D-pixels-v0"]}
+        pixel_entry["policy_kwargs"] = f"dict(features_extractor_class={spelling})"
+        check_hyperparams("td3", pixel_entry, "here")
+
+
+# ---------------------------------------------------------------------------- search spaces
+
+
+@pytest.mark.parametrize("algo", ["hpg_td3", "hpg_sac"])
+@pytest.mark.parametrize("n_actions", [1, 2, 6])
+def test_search_spaces(algo, n_actions):
+    sampler = {"hpg_td3": hyperparams_opt.sample_hpg_td3_params, "hpg_sac": hyperparams_opt.sample_hpg_sac_params}
+    converter = {"hpg_td3": hyperparams_opt.convert_hpg_td3_params, "hpg_sac": hyperparams_opt.convert_hpg_sac_params}
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    expected = {"learning_rate", "lax_loss_coef", "transition_loss_coef", "reward_loss_coef", "policy_kwargs"}
+    if algo == "hpg_sac":
+        expected |= {"lifting_coef", "ent_coef_learning_rate"}
+        action_dims = sorted({1, math.ceil(n_actions / 2), n_actions})
+    else:
+        action_dims = sorted({n_actions, 2 * n_actions, 50})
+    for _ in range(20):
+        trial = study.ask()
+        hyperparams = sampler[algo](trial, n_actions, 1, {})
+        assert set(hyperparams) == expected
+        assert 1e-5 <= hyperparams["learning_rate"] <= 1e-3
+        for key in ("lax_loss_coef", "transition_loss_coef", "reward_loss_coef"):
+            assert 1e-2 <= hyperparams[key] <= 10
+        assert hyperparams["policy_kwargs"]["abstract_state_dim"] in hyperparams_opt.ABSTRACT_STATE_DIMS
+        assert hyperparams["policy_kwargs"]["abstract_action_dim"] in action_dims
+        if algo == "hpg_sac":
+            assert 1 <= hyperparams["lifting_coef"] <= 1000
+            assert 1e-3 <= hyperparams["ent_coef_learning_rate"] <= 0.3
+        assert converter[algo](trial.params) == hyperparams  # what --trial-id re-trains
+        study.tell(trial, 0.0)
+    # the sampled values are valid constructor arguments
+    algo_class = {"hpg_td3": HomomorphicTD3, "hpg_sac": HomomorphicSAC}[algo]
+    check_hyperparams(algo, {"policy": "MlpPolicy", "n_timesteps": 1, **hyperparams}, "sampled")
+    assert ALGOS[algo] is algo_class
+
+
+def test_sampler_keeps_the_yaml_policy_kwargs():
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    from sb3_hpg.zoo import exp_manager
+
+    trial = optuna.create_study().ask()
+    exp_manager._optimize_context.policy_kwargs = {"net_arch": [32], "features_extractor_class": DrQv2Encoder}
+    try:
+        sampled = HYPERPARAMS_SAMPLER["hpg_td3"](trial, 2, 1, {})
+        baseline = HYPERPARAMS_SAMPLER["td3"](optuna.create_study().ask(), 2, 1, {"using_her_replay_buffer": False})
+    finally:
+        exp_manager._optimize_context.policy_kwargs = None
+    assert sampled["policy_kwargs"]["net_arch"] == [32]
+    assert sampled["policy_kwargs"]["features_extractor_class"] is DrQv2Encoder
+    assert "abstract_state_dim" in sampled["policy_kwargs"]
+    # rl-zoo3's own samplers too: their net_arch wins, the encoder stays
+    assert baseline["policy_kwargs"]["features_extractor_class"] is DrQv2Encoder
+    assert baseline["policy_kwargs"]["net_arch"] != [32]
+    # outside an sb3-hpg optimisation nothing is merged
+    assert "net_arch" not in HYPERPARAMS_SAMPLER["hpg_td3"](optuna.create_study().ask(), 2, 1, {})["policy_kwargs"]
