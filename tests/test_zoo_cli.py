@@ -394,12 +394,12 @@ SLOW_ALGOS = ["hpg_td3", "hpg_sac", "td3", "sac", "drqv2"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", SLOW_ALGOS)
-@pytest.mark.parametrize("kind", ["states", "pixels"])
+@pytest.mark.parametrize(
+    ("algo", "kind"),
+    [(algo, kind) for algo in SLOW_ALGOS for kind in ("states", "pixels") if (algo, kind) != ("drqv2", "states")],
+)
 def test_every_algorithm_train_enjoy_video(algo, kind, tmp_path, capsys):
-    """Each algorithm's yaml entry on a dm-control task (states and pixels): train, evaluate, record."""
-    if algo == "drqv2" and kind == "states":
-        pytest.skip("drqv2.yml has pixel tasks only")
+    """Each algorithm's yaml entry on a dm-control task (states and pixels; drqv2.yml: pixels only)."""
     env_id = PIXEL_ENV if kind == "pixels" else DMC_STATE_ENV
     args = train_args(algo, env_id, tmp_path, n=30, env_kwargs=SLOW_DMC_KWARGS[kind])
     assert main(["train", *args]) == 0
@@ -443,7 +443,7 @@ def test_optimize_pixels_and_retrain_trial(algo, tmp_path, capsys):
 
     assert main(["train", *common, "--trial-id", "1", "-n", "20", "--eval-freq", "-1", *params]) == 0
     capsys.readouterr()
-    path = run_dir(tmp_path, algo, PIXEL_ENV)
+    path = run_dir(tmp_path, algo, PIXEL_ENV, run=2)  # run 1: the (empty) folder of the optimisation
     config = yaml.load((path / PIXEL_ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert "DrQv2Encoder" in config["policy_kwargs"] and "abstract_state_dim" in config["policy_kwargs"]
     model = ALGOS[algo].load(path / f"{PIXEL_ENV}.zip", env=pixel_env())
