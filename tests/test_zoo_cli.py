@@ -229,6 +229,27 @@ def test_pixel_train_tensorboard_enjoy_video(tmp_path, capsys):
     assert "step-0-to-step-10" in videos[0].name
 
 
+def test_record_video_uses_the_yaml_env_kwargs(tmp_path, capsys):
+    """A user's yaml with env_kwargs (rl-zoo3's record_video reads only the command line's): video of one episode."""
+    entry = yaml.safe_load(default_config_text("hpg_sac"))["MountainCar3D-pixels-v0"]
+    entry["env_kwargs"] = {"height": 32, "width": 32, "max_episode_steps": 12}
+    config = tmp_path / "small.yml"
+    config.write_text(yaml.safe_dump({"MountainCar3D-pixels-v0": entry}))
+    args = ["--algo", "hpg_sac", "--env", "MountainCar3D-pixels-v0", "-f", str(tmp_path)]
+    train = [*args, "-conf", str(config), "-n", "20", "--eval-freq", "-1", "-params", *TINY, "lifting_samples:4"]
+    assert main(["train", *train]) == 0
+    assert main(["record-video", *args]) == 0
+    output = capsys.readouterr().out
+    assert ": 12 steps" in output
+    assert list((run_dir(tmp_path, "hpg_sac", "MountainCar3D-pixels-v0") / "videos").glob("*step-0-to-step-12.mp4"))
+
+
+def default_config_text(algo: str) -> str:
+    from sb3_hpg.zoo.registration import default_config
+
+    return default_config(algo).read_text()
+
+
 def test_optimize_two_trials(tmp_path, capsys):
     """A 2-trial Optuna search of hpg_td3 through rl-zoo3 (journal storage, per-trial models)."""
     storage = tmp_path / "optuna.log"

@@ -157,6 +157,26 @@ def test_lookup_order(tmp_path, monkeypatch):
     assert default_config("hpg_td3") == REPO / "zoo_hyperparams" / "hpg_td3.yml"  # then the repository's
 
 
+def test_lookup_in_an_installed_wheel_layout(tmp_path, monkeypatch):
+    """A non-editable install: <prefix>/lib/pythonX.Y/site-packages/sb3_hpg + <prefix>/share/... data files."""
+    import sb3_hpg
+
+    package = tmp_path / "lib" / "python3.11" / "site-packages" / "sb3_hpg"
+    package.mkdir(parents=True)
+    monkeypatch.setattr(sb3_hpg, "__file__", str(package / "__init__.py"))
+    monkeypatch.delenv("SB3_HPG_HYPERPARAMS", raising=False)
+    assert default_config("hpg_td3") is None or default_config("hpg_td3").parts[-4:-1] == (
+        "share",
+        "sb3_hpg",
+        "zoo_hyperparams",
+    )
+    data = tmp_path / "share" / "sb3_hpg" / "zoo_hyperparams"
+    data.mkdir(parents=True)
+    (data / "hpg_td3.yml").write_text("{}\n")
+    assert default_config("hpg_td3") == data / "hpg_td3.yml"
+    assert hyperparams_dir() == data
+
+
 def test_shared_settings_are_identical_across_algorithms():
     files = {algo: load_yaml(algo) for algo in ZOO_ALGOS}
     for env_id in set().union(*EXPECTED_IDS.values()):

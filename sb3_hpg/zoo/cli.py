@@ -346,6 +346,7 @@ def _save_figures(save_dir: str | None, function: Callable[[], Any], prog: str, 
 
     if save_dir is not None:
         matplotlib.use("Agg", force=True)
+        os.makedirs(save_dir, exist_ok=True)  # before the run: e.g. `plot -o DIR/results` writes there
     from matplotlib import pyplot as plt
 
     before = set(plt.get_fignums())

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import sys
+import sysconfig
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -104,17 +105,22 @@ def hyperparams_dir_candidates() -> list[Path]:
     1. ``$SB3_HPG_HYPERPARAMS`` (a folder), if set;
     2. ``<repository>/zoo_hyperparams`` next to the ``sb3_hpg`` package (a clone, or an editable install);
     3. ``sb3_hpg/zoo/hyperparams`` inside the package (a copy shipped as package data, if a build adds one);
-    4. ``<sys.prefix>/share/sb3_hpg/zoo_hyperparams`` (installed as data files by a wheel, if a build adds them).
+    4. ``<prefix>/share/sb3_hpg/zoo_hyperparams``, installed from a wheel as data files (setup.cfg
+       ``[options.data_files]``): the prefix of the installation that holds the package
+       (``<prefix>/lib/pythonX.Y/site-packages/sb3_hpg``; also ``pip install --user`` / ``--prefix``), then
+       the interpreter's (``sysconfig``'s data path, ``sys.prefix``).
     """
     candidates = []
     if os.environ.get(HYPERPARAMS_ENV_VAR):
         candidates.append(Path(os.environ[HYPERPARAMS_ENV_VAR]))
     package_dir = Path(sb3_hpg.__file__).resolve().parent
-    candidates += [
-        package_dir.parent / "zoo_hyperparams",
-        package_dir / "zoo" / "hyperparams",
-        Path(sys.prefix) / "share" / "sb3_hpg" / "zoo_hyperparams",
-    ]
+    candidates += [package_dir.parent / "zoo_hyperparams", package_dir / "zoo" / "hyperparams"]
+    data = Path("share") / "sb3_hpg" / "zoo_hyperparams"
+    if len(package_dir.parents) > 3:
+        candidates.append(package_dir.parents[3] / data)
+    for prefix in (sysconfig.get_path("data"), sys.prefix):
+        if Path(prefix) / data not in candidates:
+            candidates.append(Path(prefix) / data)
     return candidates
 
 
