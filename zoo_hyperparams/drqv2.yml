@@ -9,8 +9,8 @@
 # encoder; SB3's encoder layout (actor and critic each own an encoder; DrQ-v2 shares one trained by the critic).
 #
 # Entries: the paper's 17 pixel dm-control tasks (DMC-*-pixels-v0), the Rotate Suite and 3D Mountain Car
-# (pixels). Keys starting with "_" are not env ids: they hold the YAML anchors
-# that the entries merge (`<<: *pixels`); an entry may override any key after the merge.
+# (pixels). Keys starting with "_" are not env ids: they hold the YAML anchors that the entries merge
+# (`<<: *pixels`); an entry may override any key after the merge.
 #
 # Shared settings -- identical in hpg_td3.yml, hpg_sac.yml, td3.yml, sac.yml and drqv2.yml for every env id
 # (tests/test_zoo_hyperparams.py checks it), the paper's table 3 (SPEC section 5):
