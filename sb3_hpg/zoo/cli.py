@@ -132,16 +132,7 @@ class _InferenceLoader:
 
     def load(self, path: str, **kwargs: Any) -> Any:
         kwargs["buffer_size"] = max(int(kwargs.get("buffer_size", 1)), INFERENCE_BUFFER_SIZE)
-        if kwargs.get("env") is not None or hasattr(self.algo_class, "action_space"):
-            return self.algo_class.load(path, **kwargs)
-        # Work-around: HomomorphicTD3.__init__ reads self.action_space, which SB3 sets only when an env is given,
-        # so HomomorphicTD3.load(path) without env fails (rl-zoo3's enjoy loads without env). A class-level
-        # default of None lets __init__ through; load() then sets the instance's spaces (and the saved noise).
-        self.algo_class.action_space = None
-        try:
-            return self.algo_class.load(path, **kwargs)
-        finally:
-            del self.algo_class.action_space
+        return self.algo_class.load(path, **kwargs)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.algo_class, name)
