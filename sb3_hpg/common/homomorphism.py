@@ -121,7 +121,7 @@ class MDPHomomorphism(nn.Module):
     :param action_dim: dimension of the action a
     :param abstract_state_dim: dimension of s_bar (paper: 50)
     :param abstract_action_dim: dimension of a_bar (default: ``action_dim``; smaller is an "action collapse")
-    :param net_arch: hidden layers of f, g, tau_bar and R_bar
+    :param net_arch: hidden layers of f, g, tau_bar and R_bar (default ``[256]``)
     :param activation_fn: activation function
     :param true_homomorphism: a known ground-truth map instead of learned f and g (the paper's "DHPG + true
         (f, g)"): ``dict(state_indices=[...], action_indices=[...])``, coordinate projections of s and a; the
@@ -154,7 +154,7 @@ class MDPHomomorphism(nn.Module):
                 )
             abstract_state_dim, abstract_action_dim = len(state_indices), len(action_indices)
         abstract_action_dim = action_dim if abstract_action_dim is None else abstract_action_dim
-        net_arch = [256, 256] if net_arch is None else list(net_arch)
+        net_arch = [256] if net_arch is None else list(net_arch)
         for name, value in [
             ("state_dim", state_dim),
             ("action_dim", action_dim),

@@ -80,7 +80,7 @@ class HomomorphicPolicyMixin:
             raise ValueError(
                 f"abstract_state_dim and abstract_action_dim must be >= 1, got {abstract_state_dim}, {abstract_action_dim}"
             )
-        self.homomorphism_net_arch = [256, 256] if homomorphism_net_arch is None else list(homomorphism_net_arch)
+        self.homomorphism_net_arch = [256] if homomorphism_net_arch is None else list(homomorphism_net_arch)
         self.abstract_critic_net_arch = None if abstract_critic_net_arch is None else list(abstract_critic_net_arch)
         self.single_critic = bool(single_critic)
 

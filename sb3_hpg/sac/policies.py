@@ -53,7 +53,9 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
     :param abstract_state_dim: Dimension of s_bar = f(s) (paper: 50)
     :param abstract_action_dim: Dimension of a_bar = g(s, a); default the action dimension. The stochastic
         HPG theorem needs no bijectivity, so a smaller one ("action collapse") is allowed.
-    :param homomorphism_net_arch: Hidden layers of f, g, tau_bar and R_bar (default ``[256, 256]``)
+    :param homomorphism_net_arch: Hidden layers of f, g, tau_bar and R_bar (default ``[256]``: one hidden layer of
+        256, as the paper's text; the authors' code uses two. One layer keeps the lifting pass of HomomorphicSAC,
+        g on batch x K = 25,600 samples, ~20x cheaper)
     :param abstract_critic_net_arch: Hidden layers of Q_bar (default: the critic's)
     :param abstract_actor_net_arch: Hidden layers of pi_bar (default: the actor's)
     :param true_homomorphism: A known ground-truth homomorphism instead of learned f and g:
