@@ -121,6 +121,13 @@ def run(job: tuple) -> dict[str, Any]:
         timesteps=[int(t) for t in callback.evaluations_timesteps],
         returns=[float(np.mean(r)) for r in callback.evaluations_results],
         seconds=time.time() - start,
+        algorithm=class_name,
+        constructor_kwargs={k: repr(v) for k, v in kwargs.items()},
+        policy_kwargs={
+            k: repr(v)
+            for k, v in model.policy._get_constructor_parameters().items()
+            if k.endswith("net_arch") or k.startswith("abstract") or k == "true_homomorphism"
+        },
         last_train_logs=logged,
     )
 
