@@ -60,6 +60,22 @@ def breakdown(model, steps: int, batch_size: int) -> dict[str, float]:
     return dict(sorted(totals.items(), key=lambda item: -item[1]))
 
 
+def peak_memory(job: tuple[str, int, int, int]) -> dict[str, float]:
+    """In a fresh process: peak resident memory after building, filling and 3 gradient steps of one model."""
+    import resource
+
+    name, batch_size, fill, threads = job
+    th.set_num_threads(threads)
+    env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    model = build(name, env, batch_size, buffer_size=fill + 10)
+    model.learn(fill)
+    after_fill = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    model.train(gradient_steps=3, batch_size=batch_size)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return dict(baseline_mib=before, after_fill_mib=after_fill, peak_mib=peak, update_mib=peak - after_fill)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["td3", "sac"], choices=["td3", "sac"])
@@ -68,6 +84,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="alternating timings per model")
     parser.add_argument("--fill", type=int, default=1000, help="transitions collected before timing")
     parser.add_argument("--out", default="update_speed.json")
+    parser.add_argument(
+        "--no-memory", action="store_true", help="skip the peak-memory measurement (one process per model)"
+    )
     args = parser.parse_args()
 
     env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
@@ -105,6 +124,20 @@ def main() -> None:
         for key, value in parts.items():
             print(f"    {key:>26}: {value:.4f}")
         del models
+        if not args.no_memory:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+                memory = {
+                    name: pool.apply(peak_memory, ((name, args.batch_size, args.fill, th.get_num_threads()),))
+                    for name in pairs[algo]
+                }
+            results[algo]["peak_memory_mib"] = memory
+            print("  peak resident memory (fresh process each; env + model + 1000-transition buffer + 3 updates):")
+            for name, values in memory.items():
+                print(
+                    f"    {name:>15}: peak {values['peak_mib']:.0f} MiB, of which the updates add {values['update_mib']:.0f} MiB"
+                )
     path = write_json(args.out, results)
     print(f"\nwritten {path}")
 
