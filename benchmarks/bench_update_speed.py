@@ -61,19 +61,40 @@ def breakdown(model, steps: int, batch_size: int) -> dict[str, float]:
 
 
 def peak_memory(job: tuple[str, int, int, int]) -> dict[str, float]:
-    """In a fresh process: peak resident memory after building, filling and 3 gradient steps of one model."""
-    import resource
+    """
+    In a fresh process: resident memory of the model after filling its buffer, and the peak extra memory of
+    3 gradient steps (RSS sampled every 5 ms by a thread; torch's CPU allocator returns memory to the OS, so the
+    peak over the baseline is the update's working memory: activations, gradients, optimiser state).
+    """
+    import threading
+
+    import psutil
 
     name, batch_size, fill, threads = job
     th.set_num_threads(threads)
+    process = psutil.Process()
     env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    env.reset()
+    before_model = process.memory_info().rss
     model = build(name, env, batch_size, buffer_size=fill + 10)
     model.learn(fill)
-    after_fill = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    baseline = process.memory_info().rss
+    peak = baseline
+    running = True
+
+    def sample() -> None:
+        nonlocal peak
+        while running:
+            peak = max(peak, process.memory_info().rss)
+            time.sleep(0.005)
+
+    sampler = threading.Thread(target=sample)
+    sampler.start()
     model.train(gradient_steps=3, batch_size=batch_size)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return dict(baseline_mib=before, after_fill_mib=after_fill, peak_mib=peak, update_mib=peak - after_fill)
+    running = False
+    sampler.join()
+    mib = 2**20
+    return dict(model_and_buffer_mib=(baseline - before_model) / mib, update_peak_extra_mib=(peak - baseline) / mib)
 
 
 def main() -> None:
@@ -84,9 +105,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="alternating timings per model")
     parser.add_argument("--fill", type=int, default=1000, help="transitions collected before timing")
     parser.add_argument("--out", default="update_speed.json")
-    parser.add_argument(
-        "--no-memory", action="store_true", help="skip the peak-memory measurement (one process per model)"
-    )
+    parser.add_argument("--no-memory", action="store_true", help="skip the memory measurement (one process per model)")
+    parser.add_argument("--no-speed", action="store_true", help="only the memory measurement")
     args = parser.parse_args()
 
     env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
@@ -96,34 +116,39 @@ def main() -> None:
     )
     pairs = {"td3": ("HomomorphicTD3", "TD3"), "sac": ("HomomorphicSAC", "SAC")}
     for algo in args.algos:
-        models = {name: build(name, env, args.batch_size, buffer_size=args.fill + 10) for name in pairs[algo]}
-        for model in models.values():
-            model.learn(args.fill)  # uniformly random actions: learning_starts is never reached
-            model.train(gradient_steps=1, batch_size=args.batch_size)  # warm-up
-        timings: dict[str, list[float]] = {name: [] for name in models}
-        for _ in range(args.repeats):
-            for name, model in models.items():  # alternate, so drift in machine load hits both
-                timings[name].append(seconds_per_step(model, args.steps, args.batch_size))
-        dhpg, baseline = pairs[algo]
-        medians = {name: statistics.median(values) for name, values in timings.items()}
-        parts = breakdown(models[dhpg], max(2, args.steps // 2), args.batch_size)
-        results[algo] = dict(
-            seconds_per_step=medians,
-            all_timings=timings,
-            ratio=medians[dhpg] / medians[baseline],
-            dhpg_breakdown_inclusive=parts,
-            encoders={
-                name: sum(isinstance(m, DrQv2Encoder) for m in model.policy.modules()) for name, model in models.items()
-            },
-        )
-        print(f"\n{dhpg} vs {baseline}, batch {args.batch_size}, 9x84x84:")
-        for name in models:
-            print(f"  {name:>15}: {medians[name]:.3f} s / gradient step  (encoders: {results[algo]['encoders'][name]})")
-        print(f"  ratio {dhpg}/{baseline}: {results[algo]['ratio']:.2f}")
-        print("  DHPG breakdown (inclusive s / step, profiler on):")
-        for key, value in parts.items():
-            print(f"    {key:>26}: {value:.4f}")
-        del models
+        results[algo] = {}
+        if not args.no_speed:
+            models = {name: build(name, env, args.batch_size, buffer_size=args.fill + 10) for name in pairs[algo]}
+            for model in models.values():
+                model.learn(args.fill)  # uniformly random actions: learning_starts is never reached
+                model.train(gradient_steps=1, batch_size=args.batch_size)  # warm-up
+            timings: dict[str, list[float]] = {name: [] for name in models}
+            for _ in range(args.repeats):
+                for name, model in models.items():  # alternate, so drift in machine load hits both
+                    timings[name].append(seconds_per_step(model, args.steps, args.batch_size))
+            dhpg, baseline = pairs[algo]
+            medians = {name: statistics.median(values) for name, values in timings.items()}
+            parts = breakdown(models[dhpg], max(2, args.steps // 2), args.batch_size)
+            results[algo].update(
+                seconds_per_step=medians,
+                all_timings=timings,
+                ratio=medians[dhpg] / medians[baseline],
+                dhpg_breakdown_inclusive=parts,
+                encoders={
+                    name: sum(isinstance(m, DrQv2Encoder) for m in model.policy.modules())
+                    for name, model in models.items()
+                },
+            )
+            print(f"\n{dhpg} vs {baseline}, batch {args.batch_size}, 9x84x84:")
+            for name in models:
+                print(
+                    f"  {name:>15}: {medians[name]:.3f} s / gradient step  (encoders: {results[algo]['encoders'][name]})"
+                )
+            print(f"  ratio {dhpg}/{baseline}: {results[algo]['ratio']:.2f}")
+            print("  DHPG breakdown (inclusive s / step, profiler on):")
+            for key, value in parts.items():
+                print(f"    {key:>26}: {value:.4f}")
+            del models
         if not args.no_memory:
             import multiprocessing as mp
 
@@ -132,11 +157,12 @@ def main() -> None:
                     name: pool.apply(peak_memory, ((name, args.batch_size, args.fill, th.get_num_threads()),))
                     for name in pairs[algo]
                 }
-            results[algo]["peak_memory_mib"] = memory
-            print("  peak resident memory (fresh process each; env + model + 1000-transition buffer + 3 updates):")
+            results[algo]["memory_mib"] = memory
+            print(f"  memory (fresh process each; {args.fill}-transition buffer):")
             for name, values in memory.items():
                 print(
-                    f"    {name:>15}: peak {values['peak_mib']:.0f} MiB, of which the updates add {values['update_mib']:.0f} MiB"
+                    f"    {name:>15}: model + buffer {values['model_and_buffer_mib']:.0f} MiB, "
+                    f"update peak +{values['update_peak_extra_mib']:.0f} MiB"
                 )
     path = write_json(args.out, results)
     print(f"\nwritten {path}")

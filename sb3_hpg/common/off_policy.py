@@ -231,14 +231,15 @@ class HomomorphicOffPolicyMixin:
                 one_step_next_observations = (
                     next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
                 )
+        # Target passes first and one batch at a time: their activations are freed before the online pass
+        # builds the graph that the backward keeps (lower peak memory, same compute).
+        with th.no_grad(), record_function("dhpg/target_encoder_forward"):
+            next_features = self.policy.critic_target_features(next_observations)
+            one_step_next_features = (
+                next_features if same_next else self.policy.critic_target_features(one_step_next_observations)
+            )
         with record_function("dhpg/encoder_forward"):
             features = self.policy.critic_features(observations)
-        with th.no_grad(), record_function("dhpg/target_encoder_forward"):
-            if same_next:
-                next_features = one_step_next_features = self.policy.critic_target_features(next_observations)
-            else:
-                both = self.policy.critic_target_features(th.cat([next_observations, one_step_next_observations]))
-                next_features, one_step_next_features = both.split(batch_size)
         return EncodedBatch(
             observations=observations,
             next_observations=next_observations,
