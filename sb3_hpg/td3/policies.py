@@ -145,47 +145,11 @@ MlpPolicy = HomomorphicTD3Policy
 class CnnPolicy(HomomorphicTD3Policy):
     """
     HomomorphicTD3 policy for pixel observations: ``DrQv2Encoder`` (50 features) shared by actor and critic,
-    trained by the critic and homomorphism losses. See :class:`HomomorphicTD3Policy` for the parameters.
+    trained by the critic and homomorphism losses. Same parameters as :class:`HomomorphicTD3Policy`, with
+    ``features_extractor_class=DrQv2Encoder`` as the default.
     """
 
     def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = DrQv2Encoder,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        n_critics: int = 2,
-        share_features_extractor: bool = True,
-        abstract_state_dim: int = 50,
-        abstract_action_dim: int | None = None,
-        homomorphism_net_arch: list[int] | None = None,
-        abstract_critic_net_arch: list[int] | None = None,
-        single_critic: bool = False,
-        true_homomorphism: dict[str, list[int]] | None = None,
-    ):
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-            n_critics,
-            share_features_extractor,
-            abstract_state_dim,
-            abstract_action_dim,
-            homomorphism_net_arch,
-            abstract_critic_net_arch,
-            single_critic,
-            true_homomorphism,
-        )
+        self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = DrQv2Encoder, **kwargs: Any
+    ) -> None:
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
