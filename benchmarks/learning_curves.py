@@ -75,7 +75,7 @@ def make_noise(spec: str | None, action_shape: tuple[int, ...]):
 
 
 def run(job: tuple) -> dict[str, Any]:
-    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism, hidden = job
+    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism, hidden, train_freq = job
     import torch as th
 
     th.set_num_threads(1)
@@ -88,6 +88,7 @@ def run(job: tuple) -> dict[str, Any]:
     from sb3_hpg import LinearNormalActionNoise
 
     class_name, kwargs, policy_kwargs = algo_spec(algo, steps, true_homomorphism)
+    kwargs["train_freq"] = train_freq
     if hidden:  # every MLP of every algorithm (actor, critic, and f, g, tau_bar, R_bar, Q_bar, pi_bar)
         policy_kwargs = dict(policy_kwargs, net_arch=list(hidden))
         if class_name.startswith("Homomorphic"):
@@ -180,6 +181,7 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", type=int, default=None, help="hidden sizes of every MLP (default 256 256)"
     )
+    parser.add_argument("--train-freq", type=int, default=1, help="env steps per gradient step (every algorithm)")
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
