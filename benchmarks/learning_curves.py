@@ -201,6 +201,7 @@ def main() -> None:
             args.sac_noise,
             true_homomorphism,
             args.hidden,
+            args.train_freq,
         )
         for seed in args.seeds
         for algo in args.algos
