@@ -40,7 +40,9 @@ def algo_spec(
         kwargs = dict(SHARED, ent_coef="auto_0.01", target_update_interval=2)
         if name == "sac":
             return "SAC", kwargs, NET
-        kwargs.update(policy_delay=2)
+        # The temperature learns at the learning rate, as in SB3's SAC (not the authors' 0.1), so that the acting
+        # policies differ only by the DHPG parts; the actors update every 2 critic updates (paper), SB3's SAC every one.
+        kwargs.update(policy_delay=2, ent_coef_learning_rate=None)
         policy_kwargs = dict(NET)
         variant = name.removeprefix("hpg_sac").lstrip("_")
         if variant == "":
