@@ -183,6 +183,7 @@ class HomomorphicOffPolicyMixin:
                 f"{type(self).__name__} needs a replay buffer that returns the 1-step and the n-step transition "
                 f"in each sample (NStepFrameStackReplayBuffer or a subclass), got {self.replay_buffer_class}"
             )
+        self.replay_buffer_kwargs = dict(self.replay_buffer_kwargs)  # never mutate the caller's dict
         for key, value in [("n_steps", self.n_steps), ("gamma", self.gamma)]:
             if self.replay_buffer_kwargs.get(key, value) != value:
                 raise ValueError(
