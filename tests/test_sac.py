@@ -2,40 +2,19 @@
 
 import copy
 
-import gymnasium as gym
+import algo_helpers
 import numpy as np
 import pytest
 import torch as th
-from test_td3 import DictObsEnv, FloatImageEnv, changed, grads_nonzero, params, zero_grads
+from algo_helpers import DictObsEnv, FloatImageEnv, changed, filled, grads_nonzero, params, zero_grads
 from toy_envs import PointImageEnv
 
 from sb3_hpg import HomomorphicSAC
 
-SMALL_MLP = dict(net_arch=[32, 32], homomorphism_net_arch=[32], abstract_state_dim=8)
-SMALL_CNN = dict(SMALL_MLP, features_extractor_kwargs=dict(features_dim=16))
 
-
-def make_model(pixels: bool = True, n_steps: int = 3, learning_starts: int = 64, **kwargs) -> HomomorphicSAC:
-    env = PointImageEnv(size=16, max_steps=20) if pixels else gym.make("Pendulum-v1")
-    policy_kwargs = dict(SMALL_CNN if pixels else SMALL_MLP, **kwargs.pop("policy_kwargs", {}))
+def make_model(pixels: bool = True, **kwargs) -> HomomorphicSAC:
     kwargs.setdefault("lifting_samples", 16)
-    return HomomorphicSAC(
-        "CnnPolicy" if pixels else "MlpPolicy",
-        env,
-        n_steps=n_steps,
-        learning_starts=learning_starts,
-        batch_size=16,
-        buffer_size=500,
-        policy_kwargs=policy_kwargs,
-        seed=0,
-        **kwargs,
-    )
-
-
-def filled(model: HomomorphicSAC, steps: int = 100) -> HomomorphicSAC:
-    model.learning_starts = steps + 1
-    model.learn(steps)
-    return model
+    return algo_helpers.make_model(HomomorphicSAC, pixels, **kwargs)
 
 
 def actor_head(policy) -> th.nn.Module:

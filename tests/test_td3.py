@@ -2,11 +2,11 @@
 
 import copy
 
-import gymnasium as gym
+import algo_helpers
 import numpy as np
 import pytest
 import torch as th
-from gymnasium import spaces
+from algo_helpers import SMALL_MLP, DictObsEnv, FloatImageEnv, changed, filled, grads_nonzero, params, zero_grads
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -15,48 +15,9 @@ from toy_envs import PointImageEnv
 from sb3_hpg import HomomorphicTD3
 from sb3_hpg.common.noise import LinearNormalActionNoise
 
-SMALL_MLP = dict(net_arch=[32, 32], homomorphism_net_arch=[32], abstract_state_dim=8)
-SMALL_CNN = dict(SMALL_MLP, features_extractor_kwargs=dict(features_dim=16))
 
-
-def make_model(pixels: bool = True, n_steps: int = 3, learning_starts: int = 64, **kwargs) -> HomomorphicTD3:
-    env = PointImageEnv(size=16, max_steps=20) if pixels else gym.make("Pendulum-v1")
-    policy_kwargs = dict(SMALL_CNN if pixels else SMALL_MLP, **kwargs.pop("policy_kwargs", {}))
-    return HomomorphicTD3(
-        "CnnPolicy" if pixels else "MlpPolicy",
-        env,
-        n_steps=n_steps,
-        learning_starts=learning_starts,
-        batch_size=16,
-        buffer_size=500,
-        policy_kwargs=policy_kwargs,
-        seed=0,
-        **kwargs,
-    )
-
-
-def filled(model: HomomorphicTD3, steps: int = 100) -> HomomorphicTD3:
-    """Collect random transitions without training (learning_starts > steps)."""
-    model.learning_starts = steps + 1
-    model.learn(steps)
-    return model
-
-
-def params(module: th.nn.Module) -> list[th.Tensor]:
-    return [p.detach().clone() for p in module.parameters()]
-
-
-def changed(before: list[th.Tensor], module: th.nn.Module) -> bool:
-    return any(not th.equal(b, p) for b, p in zip(before, module.parameters(), strict=True))
-
-
-def grads_nonzero(module: th.nn.Module) -> bool:
-    return any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
-
-
-def zero_grads(model: HomomorphicTD3) -> None:
-    for p in model.policy.parameters():
-        p.grad = None
+def make_model(pixels: bool = True, **kwargs) -> HomomorphicTD3:
+    return algo_helpers.make_model(HomomorphicTD3, pixels, **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -333,21 +294,6 @@ def test_same_encoder_class_runs_in_plain_td3() -> None:
         "CnnPolicy", PointImageEnv(size=16), policy_kwargs=dict(features_extractor_class=DrQv2Encoder), buffer_size=100
     )
     model.learn(10)
-
-
-class DictObsEnv(gym.Env):
-    observation_space = spaces.Dict({"a": spaces.Box(-1, 1, (2,)), "b": spaces.Box(-1, 1, (3,))})
-    action_space = spaces.Box(-1, 1, (1,))
-
-    def reset(self, *, seed=None, options=None):
-        return self.observation_space.sample(), {}
-
-    def step(self, action):
-        return self.observation_space.sample(), 0.0, False, False, {}
-
-
-class FloatImageEnv(DictObsEnv):
-    observation_space = spaces.Box(0, 1, (3, 16, 16), np.float32)
 
 
 def test_bad_input_errors() -> None:
