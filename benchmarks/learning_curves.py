@@ -184,6 +184,7 @@ def main() -> None:
         "--hidden", nargs="+", type=int, default=None, help="hidden sizes of every MLP (default 256 256)"
     )
     parser.add_argument("--train-freq", type=int, default=1, help="env steps per gradient step (every algorithm)")
+    parser.add_argument("--resume", action="store_true", help="keep the finished runs of <name>.partial.json")
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
@@ -208,11 +209,18 @@ def main() -> None:
         for seed in args.seeds
         for algo in args.algos
     ]
-    print(f"{len(jobs)} runs of {args.steps} steps on {args.env}, {args.workers} at a time")
-    runs = []
+    # Every finished run is appended to <name>.partial.json at once, so a long batch that is stopped keeps its
+    # finished runs; --resume skips the runs found there.
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    partial = RESULTS / f"{name}.partial.json"
+    runs = json.loads(partial.read_text()) if args.resume and partial.exists() else []
+    done = {(r["algo"], r["seed"]) for r in runs}
+    jobs = [job for job in jobs if (job[1], job[2]) not in done]
+    print(f"{len(jobs)} runs of {args.steps} steps on {args.env}, {args.workers} at a time ({len(done)} resumed)")
     with mp.get_context("spawn").Pool(args.workers) as pool:
         for result in pool.imap_unordered(run, jobs):
             runs.append(result)
+            partial.write_text(json.dumps(runs, indent=1))
             print(
                 f"  {result['algo']:>18} seed {result['seed']}: final {result['returns'][-1]:8.1f} "
                 f"(best {max(result['returns']):8.1f}) in {result['seconds'] / 60:.1f} min",
@@ -226,11 +234,11 @@ def main() -> None:
         iqm, low, high = iqm_with_ci(finals)
         summary[algo] = dict(final_returns=finals.tolist(), final_mean=float(finals.mean()), iqm=iqm, ci95=[low, high])
         print(f"{algo:>18} {finals.mean():>11.1f} {iqm:>8.1f} [{low:7.1f}, {high:7.1f}]")
-    RESULTS.mkdir(parents=True, exist_ok=True)
     data = dict(machine=machine(), args=vars(args), shared_settings=SHARED, summary=summary, runs=runs)
     (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=2))
     plot(runs, f"{args.env}: {args.steps} steps, seeds {args.seeds}", RESULTS / f"{name}.png")
     print(f"\nwritten {RESULTS / (name + '.json')} and {RESULTS / (name + '.png')}")
+    partial.unlink()
 
 
 if __name__ == "__main__":
