@@ -53,6 +53,8 @@ def algo_spec(
             kwargs.update(hpg_update="hpg_only")
         elif variant == "own_alpha":  # the abstract policy has its own learned temperature
             kwargs.update(abstract_ent_coef="auto_0.01")
+        elif variant == "alpha_lr01":  # the temperature at HomomorphicSAC's default learning rate (authors': 0.1)
+            kwargs.update(lift_to="both", ent_coef_learning_rate=0.1)
         elif variant == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
             policy_kwargs["abstract_action_dim"] = 1
         elif variant == "true":  # "DHPG + true (f, g)"
