@@ -47,7 +47,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     ``abstract_ent_coef``: ``"shared"`` (default: the same alpha, detached), ``"auto"`` / ``"auto_<init>"``
     (its own learned temperature with target ``abstract_target_entropy``, default -|A_bar|) or a float
     (0 removes the abstract entropy term, the reading of the paper's section 5.3 remark). The abstract
-    critic's soft target uses the same coefficient.
+    critic's soft target uses the same coefficient. ``"shared"`` is the default because measuring both on
+    3D Mountain Car (5 seeds, ``benchmarks/RESULTS.md``) showed no difference: one temperature to tune and log.
 
     Defaults follow the paper's table 3 and the authors' stochastic agent where they differ from SB3's SAC:
     ``learning_rate=1e-4``, ``learning_starts=2000``, ``tau=0.01``, targets and actors every 2 critic
