@@ -24,18 +24,42 @@ from common import RESULTS, machine
 # comparison differs only by the algorithm.
 SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, tau=0.01, n_steps=3, learning_starts=1000)
 NET = dict(net_arch=[256, 256])
+# Names used by earlier result files (their runs predate the abstract critic's gradient into f and g: add "_det"
+# to rerun them as they were).
+LEGACY_NAMES = {
+    "hpg_sac_own_alpha": "hpg_sac_ownalpha",
+    "hpg_sac_alpha_lr01": "hpg_sac_alphalr01",
+    "hpg_sac_hpg_only": "hpg_sac_hpgonly",
+}
 
 
 def algo_spec(
     name: str, steps: int, true_homomorphism: dict | None = None
 ) -> tuple[str, dict[str, Any], dict[str, Any]]:
-    """(class name, constructor kwargs, policy kwargs) of a named algorithm configuration."""
+    """
+    (class name, constructor kwargs, policy kwargs) of a named algorithm configuration.
+
+    HomomorphicSAC names are ``hpg_sac`` followed by ``_``-separated tokens: ``sep`` (``abstract_policy="separate"``)
+    or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
+    the authors' detached abstract critic; ``grad`` sets ``False``), ``abstract`` (``lift_to="abstract"``),
+    ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``. HomomorphicTD3: ``hpg_td3`` with ``det`` or
+    ``grad``. An option no token names keeps the package default (recorded in each run's ``constructor_kwargs``).
+    """
     noise_steps = max(steps // 2, 1)
-    if name in ("hpg_td3", "td3"):
+    name = LEGACY_NAMES.get(name, name)
+    tokens = name.split("_")[2:] if name.startswith(("hpg_td3", "hpg_sac")) else []
+    detach = {"det": True, "grad": False}
+    if name in ("td3", "sac") and tokens:
+        raise ValueError(f"unknown algorithm configuration {name!r}")
+    if name.startswith("hpg_td3") or name == "td3":
         kwargs = dict(SHARED, policy_delay=2, target_noise_clip=0.3)
-        if name == "hpg_td3":
-            return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), NET
-        return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), NET
+        if name == "td3":
+            return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), NET
+        for token in tokens:
+            if token not in detach:
+                raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
+            kwargs["detach_abstract_critic_inputs"] = detach[token]
+        return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), NET
     if name.startswith("hpg_sac") or name == "sac":
         kwargs = dict(SHARED, ent_coef="auto_0.01", target_update_interval=2)
         if name == "sac":
@@ -44,25 +68,31 @@ def algo_spec(
         # policies differ only by the DHPG parts; the actors update every 2 critic updates (paper), SB3's SAC every one.
         kwargs.update(policy_delay=2, ent_coef_learning_rate=None)
         policy_kwargs = dict(NET)
-        variant = name.removeprefix("hpg_sac").lstrip("_")
-        if variant == "":
-            kwargs.update(lift_to="both")
-        elif variant == "abstract":  # the authors' released form: lifting moves pi_bar only
-            kwargs.update(lift_to="abstract")
-        elif variant == "hpg_only":  # the acting policy learns through lifting only
-            kwargs.update(hpg_update="hpg_only")
-        elif variant == "own_alpha":  # the abstract policy has its own learned temperature
-            kwargs.update(abstract_ent_coef="auto_0.01")
-        elif variant == "alpha_lr01":  # the temperature at HomomorphicSAC's default learning rate (authors': 0.1)
-            kwargs.update(lift_to="both", ent_coef_learning_rate=0.1)
-        elif variant == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
-            policy_kwargs["abstract_action_dim"] = 1
-        elif variant == "true":  # "DHPG + true (f, g)"
-            if true_homomorphism is None:
-                raise ValueError("hpg_sac_true needs --true-homomorphism")
-            policy_kwargs["true_homomorphism"] = true_homomorphism
-        else:
-            raise ValueError(f"unknown HomomorphicSAC variant {name!r}")
+        for token in tokens:
+            if token == "sep":
+                kwargs["abstract_policy"] = "separate"
+            elif token == "push":
+                kwargs["abstract_policy"] = "pushforward"
+            elif token in detach:
+                kwargs["detach_abstract_critic_inputs"] = detach[token]
+            elif token.startswith("w") and token[1:].replace(".", "", 1).isdigit():
+                kwargs["lifting_coef"] = float(token[1:])
+            elif token == "abstract":  # the authors' released form: lifting moves pi_bar only
+                kwargs["lift_to"] = "abstract"
+            elif token in ("hpgonly", "hpg_only"):  # the acting policy learns through the abstract side only
+                kwargs["hpg_update"] = "hpg_only"
+            elif token == "ownalpha":  # the abstract policy has its own learned temperature
+                kwargs["abstract_ent_coef"] = "auto_0.01"
+            elif token == "alphalr01":  # the temperature at HomomorphicSAC's default learning rate (authors': 0.1)
+                kwargs["ent_coef_learning_rate"] = 0.1
+            elif token == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
+                policy_kwargs["abstract_action_dim"] = 1
+            elif token == "true":  # "DHPG + true (f, g)"
+                if true_homomorphism is None:
+                    raise ValueError("the 'true' token needs --true-homomorphism")
+                policy_kwargs["true_homomorphism"] = true_homomorphism
+            else:
+                raise ValueError(f"unknown HomomorphicSAC token {token!r} in {name!r}")
         return "HomomorphicSAC", kwargs, policy_kwargs
     raise ValueError(f"unknown algorithm configuration {name!r}")
 
@@ -84,7 +114,7 @@ def run(job: tuple) -> dict[str, Any]:
 
     th.set_num_threads(1)
     import stable_baselines3 as sb3
-    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
 
     import hpg_envs  # noqa: F401
@@ -108,6 +138,13 @@ def run(job: tuple) -> dict[str, Any]:
         kwargs["action_noise"] = make_noise(sac_noise, env.action_space.shape)
     model = cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, **kwargs)
     start = time.time()
+    train_logs: list[dict[str, float]] = []  # the DHPG models' latest train/ values at each evaluation
+
+    class RecordTrainLogs(BaseCallback):
+        def _on_step(self) -> bool:
+            train_logs.append(dict(getattr(self.model, "last_train_logs", {})))
+            return True
+
     with tempfile.TemporaryDirectory() as log_path:  # EvalCallback keeps its history only with a log_path
         callback = EvalCallback(
             eval_env,
@@ -116,9 +153,11 @@ def run(job: tuple) -> dict[str, Any]:
             deterministic=True,
             log_path=log_path,
             verbose=0,
+            callback_after_eval=RecordTrainLogs(),
         )
         model.learn(steps, callback=callback)
     logged = {k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
+    logged.update({f"train/{k}": v for k, v in getattr(model, "last_train_logs", {}).items()})
     return dict(
         env=env_id,
         algo=algo,
@@ -134,6 +173,7 @@ def run(job: tuple) -> dict[str, Any]:
             if k.endswith("net_arch") or k.startswith("abstract") or k == "true_homomorphism"
         },
         last_train_logs=logged,
+        train_logs_at_evaluations=train_logs,
     )
 
 
@@ -208,8 +248,8 @@ def main() -> None:
             args.hidden,
             args.train_freq,
         )
+        for algo in args.algos  # every seed of the first configuration first: a stopped batch has whole comparisons
         for seed in args.seeds
-        for algo in args.algos
     ]
     # Every finished run is appended to <name>.partial.json at once, so a long batch that is stopped keeps its
     # finished runs; --resume skips the runs found there.

@@ -95,7 +95,7 @@ def test_hpg_term_changes_the_actor_gradient(pixel_model: HomomorphicTD3, hpg_up
 
     def actor_grad(which: str) -> th.Tensor:
         zero_grads(pixel_model)
-        dpg, hpg = pixel_model._actor_losses(batch)
+        dpg, hpg, _ = pixel_model._actor_losses(batch)
         {"dpg": dpg, "hpg": hpg, "sum": dpg + hpg}[which].backward()
         return th.cat([p.grad.flatten() for p in actor.parameters()])
 

@@ -245,3 +245,97 @@ class MDPHomomorphism(nn.Module):
         predicted_next_abstract_states = mean + std * th.randn_like(std)
         reward_loss = (self.reward_model(predicted_next_abstract_states) - rewards).pow(2).mean()
         return HomomorphismLosses(lax_loss, transition_loss, reward_loss, abstract_states, abstract_actions)
+
+
+# ---------------------------------------------------------------------- diagnostics of the learned map
+
+
+def action_probe_points(action_dim: int, n_points: int, device: th.device | str = "cpu") -> th.Tensor:
+    """
+    Fixed probe actions covering [-1, 1]^|A|, ``(n_points, action_dim)``: an even grid (ends included) for a 1-d
+    action, the first points of an unscrambled Sobol sequence (corner -1 included) otherwise. Deterministic: it
+    draws nothing from torch's global generator, so logging diagnostics never changes a training run.
+    """
+    if n_points < 2:
+        raise ValueError(f"n_points must be >= 2, got {n_points}")
+    if action_dim == 1:
+        return th.linspace(-1.0, 1.0, n_points, device=device).unsqueeze(1)
+    points = th.quasirandom.SobolEngine(action_dim, scramble=False).draw(n_points)
+    return (2.0 * points - 1.0).to(device)
+
+
+def action_image(homomorphism: MDPHomomorphism, states: th.Tensor, probe_actions: th.Tensor) -> th.Tensor:
+    """
+    g(s, .) on the probe actions for every state: ``(n_points, batch, abstract_action_dim)``, without gradient.
+
+    :param homomorphism: the map (f, g)
+    :param states: s, ``(batch, state_dim)``
+    :param probe_actions: ``(n_points, action_dim)``, e.g. from :func:`action_probe_points`
+    """
+    n_points, batch = probe_actions.shape[0], states.shape[0]
+    with th.no_grad():
+        return homomorphism.encode_action(
+            states.expand(n_points, *states.shape), probe_actions.unsqueeze(1).expand(n_points, batch, -1)
+        )
+
+
+def action_image_width(image: th.Tensor) -> th.Tensor:
+    """
+    Width of g's image per state: max - min of g(s, a) over the probe actions, averaged over the abstract action
+    dimensions, ``(batch,)``. 0 for a g that ignores its action; 2 for the identity on [-1, 1].
+
+    :param image: output of :func:`action_image`, ``(n_points, batch, abstract_action_dim)``
+    """
+    return (image.amax(dim=0) - image.amin(dim=0)).mean(dim=1)
+
+
+def fraction_outside_image(image: th.Tensor, abstract_actions: th.Tensor) -> float:
+    """
+    Fraction of abstract actions (e.g. samples of pi_bar(. | f(s))) outside the image of g(s, .), per state,
+    the image taken as the per-dimension box [min, max] of g over the probe actions (exact for a 1-d abstract
+    action, an outer bound otherwise).
+
+    :param image: output of :func:`action_image`, ``(n_points, batch, abstract_action_dim)``
+    :param abstract_actions: ``(n_samples, batch, abstract_action_dim)``
+    """
+    low, high = image.amin(dim=0), image.amax(dim=0)
+    outside = (abstract_actions < low) | (abstract_actions > high)
+    return outside.any(dim=-1).float().mean().item()
+
+
+def action_jacobian_min_singular_value(
+    homomorphism: MDPHomomorphism, states: th.Tensor, actions: th.Tensor
+) -> th.Tensor:
+    """
+    Smallest singular value of the Jacobian dg/da at (s, a) for every row, ``(batch,)``: 0 where g is locally
+    insensitive to (some direction of) the action, as the deterministic HPG theorem's local bijectivity forbids.
+    """
+
+    def g(state: th.Tensor, action: th.Tensor) -> th.Tensor:
+        return homomorphism.encode_action(state.unsqueeze(0), action.unsqueeze(0)).squeeze(0)
+
+    with th.no_grad():
+        jacobians = th.func.vmap(th.func.jacrev(g, argnums=1))(states.detach(), actions.detach())
+        return th.linalg.svdvals(jacobians).amin(dim=-1)
+
+
+def gradient_norm_ratio(
+    loss: th.Tensor, reference_loss: th.Tensor, parameters: list[nn.Parameter]
+) -> tuple[float, float]:
+    """
+    ||d loss / d theta|| / ||d reference_loss / d theta|| and the cosine between the two gradients, over
+    ``parameters`` (e.g. the lifting loss against the SAC actor loss, on the acting policy). Keeps the graphs.
+    """
+    parameters = [p for p in parameters if p.requires_grad]
+    grads = th.autograd.grad(loss, parameters, retain_graph=True, allow_unused=True)
+    reference = th.autograd.grad(reference_loss, parameters, retain_graph=True, allow_unused=True)
+    flat = th.cat(
+        [(g if g is not None else th.zeros_like(p)).flatten() for g, p in zip(grads, parameters, strict=True)]
+    )
+    flat_ref = th.cat(
+        [(g if g is not None else th.zeros_like(p)).flatten() for g, p in zip(reference, parameters, strict=True)]
+    )
+    norm, norm_ref = flat.norm(), flat_ref.norm()
+    ratio = (norm / norm_ref.clamp(min=1e-12)).item()
+    cosine = (flat @ flat_ref / (norm * norm_ref).clamp(min=1e-12)).item()
+    return ratio, cosine

@@ -15,7 +15,13 @@ from torch.profiler import record_function
 
 from sb3_hpg.common.augmentation import random_shift
 from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
-from sb3_hpg.common.homomorphism import HomomorphismLosses
+from sb3_hpg.common.homomorphism import (
+    HomomorphismLosses,
+    action_image,
+    action_image_width,
+    action_jacobian_min_singular_value,
+    action_probe_points,
+)
 from sb3_hpg.common.policies import check_observation_space
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
 
@@ -121,8 +127,12 @@ class HomomorphicOffPolicyMixin:
         augment_images: bool | None,
         augmentation_pad: int,
         single_critic: bool,
+        detach_abstract_critic_inputs: bool,
+        diagnostics_interval: int,
     ) -> None:
         """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
+        if int(diagnostics_interval) != diagnostics_interval or diagnostics_interval < 0:
+            raise ValueError(f"diagnostics_interval must be an integer >= 0 (0: never), got {diagnostics_interval}")
         if int(n_steps) != n_steps or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1 (1 gives plain TD targets), got {n_steps}")
         if batch_size < 2:
@@ -152,13 +162,23 @@ class HomomorphicOffPolicyMixin:
         self.augment_images = augment_images
         self.augmentation_pad = int(augmentation_pad)
         self.single_critic = bool(single_critic)
+        self.detach_abstract_critic_inputs = bool(detach_abstract_critic_inputs)
+        self.diagnostics_interval = int(diagnostics_interval)
         self.policy_kwargs = dict(self.policy_kwargs)  # never mutate the caller's dict
-        if self.policy_kwargs.get("single_critic", self.single_critic) != self.single_critic:
-            raise ValueError(
-                f"Inconsistent single_critic: {self.single_critic} for the algorithm, "
-                f"{self.policy_kwargs['single_critic']} in policy_kwargs"
-            )
-        self.policy_kwargs["single_critic"] = self.single_critic
+        for key, value in self._algorithm_policy_kwargs().items():
+            if self.policy_kwargs.get(key, value) != value:
+                raise ValueError(
+                    f"Inconsistent {key}: {value!r} for the algorithm, {self.policy_kwargs[key]!r} in policy_kwargs; "
+                    "set it once, on the algorithm."
+                )
+
+    def _algorithm_policy_kwargs(self) -> dict[str, Any]:
+        """
+        Algorithm options that also shape the policy's networks. They are handed to the policy when it is built,
+        never written into ``self.policy_kwargs``: the saved ``policy_kwargs`` stay the user's, so that
+        ``load(path, policy_kwargs=<the same dict>)`` works as in SB3.
+        """
+        return dict(single_critic=self.single_critic)
 
     # ------------------------------------------------------------------ setup
 
@@ -193,10 +213,13 @@ class HomomorphicOffPolicyMixin:
             self.replay_buffer_kwargs[key] = value
         # The n-step buffer is configured above: keep SB3 from substituting its own NStepReplayBuffer.
         n_steps, self.n_steps = self.n_steps, 1
+        user_policy_kwargs = self.policy_kwargs
+        self.policy_kwargs = {**user_policy_kwargs, **self._algorithm_policy_kwargs()}
         try:
             super()._setup_model()  # type: ignore[misc]
         finally:
             self.n_steps = n_steps
+            self.policy_kwargs = user_policy_kwargs
         self._online_parameters, self._target_parameters = self.policy.target_update_parameters()
 
     def _create_homomorphic_aliases(self) -> None:
@@ -276,11 +299,21 @@ class HomomorphicOffPolicyMixin:
         )
         return losses, total
 
+    def _current_abstract_q_values(self, parts: HomomorphismLosses) -> tuple[th.Tensor, ...]:
+        """
+        Q_bar(f(s), g(s, a)) of the batch. By default (the paper's L_abstract_critic(psi_bar, phi, eta)) the TD
+        gradient of the abstract critic also trains f, g and the encoder: the value signal that keeps g from
+        ignoring the action. ``detach_abstract_critic_inputs=True`` is the authors' code: Q_bar alone learns.
+        """
+        abstract_states, abstract_actions = parts.abstract_states, parts.abstract_actions
+        if self.detach_abstract_critic_inputs:
+            abstract_states, abstract_actions = abstract_states.detach(), abstract_actions.detach()
+        return self.abstract_critic(abstract_states, abstract_actions)
+
     def _step_critics(self, loss: th.Tensor) -> None:
         """
-        One backward of critic + homomorphism (+ abstract critic) losses and one step of the critic
+        One backward of critic + homomorphism + abstract critic losses and one step of the critic
         (which holds the online encoder), homomorphism and abstract-critic optimisers.
-        The abstract-critic loss reads detached inputs, so its gradient reaches Q_bar only.
         """
         optimizers = [self.policy.critic.optimizer, *self._homomorphic_optimizers()]
         for optimizer in optimizers:
@@ -306,6 +339,35 @@ class HomomorphicOffPolicyMixin:
             q_range = (q_values.max() - q_values.min()).clamp(min=1e-6)
         return error.item(), (error / q_range).item()
 
+    # ------------------------------------------------------------------ diagnostics of the learned map
+
+    def _diagnostics_due(self) -> bool:
+        """Whether this gradient step computes the diagnostics (every ``diagnostics_interval`` updates)."""
+        return self.diagnostics_interval > 0 and self._n_updates % self.diagnostics_interval == 0  # type: ignore[attr-defined]
+
+    def _log_map_diagnostics(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> th.Tensor:
+        """
+        Log how much g uses the action, on the batch's states: the width of g's image over probe actions
+        covering [-1, 1]^|A| (``g_image_width``, out of 2 per abstract dimension) and the smallest singular value
+        of dg/da at the batch's actions (``g_jacobian_min_singular_value``). Draws no random numbers.
+
+        :return: the image of g(s, .) over the probe actions, ``(n_points, batch, abstract_action_dim)``
+        """
+        states = batch.features.detach()
+        probe_actions = action_probe_points(batch.actions.shape[1], self._n_probe_actions, states.device)
+        image = action_image(self.homomorphism, states, probe_actions)
+        jacobian_min = action_jacobian_min_singular_value(self.homomorphism, states, batch.actions)
+        logs["g_image_width"].append(action_image_width(image).mean().item())
+        logs["g_jacobian_min_singular_value"].append(jacobian_min.mean().item())
+        return image
+
+    _n_probe_actions: int = 33
+
+    @staticmethod
+    def _saturated_fraction(actions: th.Tensor) -> float:
+        """Fraction of action components with |a| > 0.99 (a policy pinned at the bounds of its tanh)."""
+        return (actions.detach().abs() > 0.99).float().mean().item()
+
     def _polyak_update_targets(self) -> None:
         with record_function("dhpg/polyak"):
             polyak_update(self._online_parameters, self._target_parameters, self.tau)
@@ -323,13 +385,25 @@ class HomomorphicOffPolicyMixin:
         logs["value_equivalence_error"].append(normalised_error)
 
     def _record_homomorphic_logs(self, logs: dict[str, list[float]]) -> None:
+        """Record the means of this ``train()`` call; ``last_train_logs`` keeps the latest value of every key."""
+        if not hasattr(self, "last_train_logs"):
+            self.last_train_logs: dict[str, float] = {}
         for key, values in logs.items():
             if values:
-                self.logger.record(f"train/{key}", float(np.mean(values)))
+                value = float(np.mean(values))
+                self.logger.record(f"train/{key}", value)
+                self.last_train_logs[key] = value
 
     @staticmethod
     def _new_logs() -> defaultdict[str, list[float]]:
         return defaultdict(list)
 
     def _excluded_homomorphic_save_params(self) -> list[str]:
-        return ["homomorphism", "abstract_critic", "abstract_critic_target", "_online_parameters", "_target_parameters"]
+        return [
+            "homomorphism",
+            "abstract_critic",
+            "abstract_critic_target",
+            "_online_parameters",
+            "_target_parameters",
+            "last_train_logs",
+        ]

@@ -11,6 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, polyak_update, update_learning_rate
 from torch.profiler import record_function
 
+from sb3_hpg.common.homomorphism import fraction_outside_image, gradient_norm_ratio
 from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
 from sb3_hpg.sac.policies import (
     CnnPolicy,
@@ -23,6 +24,7 @@ from sb3_hpg.sac.policies import (
 SelfHomomorphicSAC = TypeVar("SelfHomomorphicSAC", bound="HomomorphicSAC")
 
 LIFT_TO = ("both", "abstract")
+ABSTRACT_POLICIES = ("separate", "pushforward")
 HPG_UPDATES = ("sum", "hpg_only")
 
 
@@ -31,16 +33,26 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     Stochastic Deep Homomorphic Policy Gradient (DHPG, JMLR 2024, section 6, theorem 3, algorithm 1).
 
     SAC learns, jointly with the policy, an MDP homomorphism h = (f, g) (lax bisimulation and homomorphism
-    losses on 1-step transitions) and trains, besides the acting policy pi_up(a | s) and its critic Q,
-    an abstract policy pi_bar(a_bar | s_bar) by the stochastic HPG (an abstract SAC update against the
-    abstract critic Q_bar). The policy-lifting loss (eq. 27) couples them: it matches the mean and SD of
-    g(s, a), a ~ pi_up(. | s), against those of a_bar ~ pi_bar(. | f(s)), estimated from ``lifting_samples``
-    samples per state, with weight ``lifting_coef``.
+    losses on 1-step transitions, and by default the abstract critic's TD loss) and an abstract critic
+    Q_bar(s_bar, a_bar) on the abstract MDP. How the abstract MDP's policy gradient (the stochastic HPG,
+    theorem 3) reaches the acting policy pi_up(a | s) is ``abstract_policy``:
 
-    ``lift_to="both"`` (default, algorithm 1 of the paper) lets the lifting loss update both policies, so the
-    abstract MDP's gradient reaches the policy that acts. ``lift_to="abstract"`` is the authors' released
-    form (only pi_bar moves; the acting policy is then plain SAC plus auxiliary losses).
-    ``hpg_update="hpg_only"`` drops the SAC actor loss: the acting policy learns only through lifting.
+    - ``"separate"`` (the paper's algorithm 1): a separate abstract policy pi_bar(a_bar | s_bar) is trained by
+      an abstract SAC update against Q_bar, and the policy-lifting loss (eq. 27) couples the two policies: it
+      matches the mean and SD of g(s, a), a ~ pi_up(. | s), against those of a_bar ~ pi_bar(. | f(s)),
+      estimated from ``lifting_samples`` samples per state, with weight ``lifting_coef``.
+      ``lift_to="both"`` lets the lifting loss update both policies, so the abstract MDP's gradient reaches
+      the policy that acts; ``lift_to="abstract"`` is the authors' released form (only pi_bar moves; the
+      acting policy is then plain SAC plus auxiliary losses). ``hpg_update="hpg_only"`` drops the SAC actor
+      loss: the acting policy learns only through lifting.
+    - ``"pushforward"`` (exact lifting): the abstract policy *is* the pushforward of the acting one through g,
+      a_bar = g(s, a) with a ~ pi_up(. | s), so pi_up is a lift of it by construction (the condition
+      eq. 27's loss only approximates) and there is no pi_bar network, lifting loss or abstract temperature.
+      The HPG reaches pi_up by reparameterisation: its loss gains -Q_bar(f(s), g(s, a)), a ~ pi_up (the
+      stochastic analogue of the deterministic DHPG's sum); ``hpg_update="hpg_only"`` keeps only that term
+      and the entropy term. The abstract critic's soft target uses a_bar' = g(s', a'), a' ~ pi_up(. | s'),
+      with the acting policy's entropy bonus -alpha log pi_up(a' | s'), the same target as the actual critic's
+      mapped through h, so that value equivalence Q(s, a) = Q_bar(f(s), g(s, a)) is its fixed point.
 
     Entropy: SB3's ``ent_coef`` machinery (``"auto"``: learned temperature alpha with target entropy
     ``target_entropy``, default -|A|) for the acting policy. The abstract actor's entropy term uses
@@ -79,17 +91,28 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     :param target_entropy: target entropy of the acting policy (``"auto"``: -|A|)
     :param abstract_ent_coef: entropy coefficient of the abstract policy (see above)
     :param abstract_target_entropy: target entropy of the abstract policy (``"auto"``: -|A_bar|)
-    :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"``
-    :param hpg_update: ``"sum"`` (SAC actor loss + lifting for the acting policy) or ``"hpg_only"`` (lifting only)
-    :param lifting_coef: weight of the lifting loss
-    :param lifting_samples: K, samples per state of each policy in the lifting loss
+    :param abstract_policy: ``"separate"`` (a pi_bar network and the lifting loss) or ``"pushforward"``
+        (pi_bar = pi_up pushed through g; see above)
+    :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"`` (``"separate"`` only)
+    :param hpg_update: ``"sum"`` (SAC actor loss + the abstract side for the acting policy) or ``"hpg_only"``
+        (the abstract side only: lifting, or with ``"pushforward"`` -Q_bar and the entropy term)
+    :param lifting_coef: weight of the lifting loss (``"separate"`` only)
+    :param lifting_samples: K, samples per state of each policy in the lifting loss (``"separate"`` only)
     :param single_critic: one critic serves both MDPs (the abstract critic is the actual one)
+    :param detach_abstract_critic_inputs: ``False`` (default, the paper's L_abstract_critic(psi_bar, phi, eta)):
+        the abstract critic's TD gradient also trains f, g and the encoder; ``True``: the authors' code, Q_bar
+        reads f(s), g(s, a) detached and nothing keeps g from ignoring the action (``benchmarks/RESULTS.md``)
     :param lax_loss_coef: weight of the lax bisimulation loss
     :param transition_loss_coef: weight of the abstract transition loss
     :param reward_loss_coef: weight of the abstract reward loss
     :param lax_transition_weight: alpha of the lax bisimulation target (default: ``gamma``)
     :param augment_images: DrQ random-shift augmentation; default on for image observations
     :param augmentation_pad: maximal shift in pixels
+    :param diagnostics_interval: every this many gradient steps, log the diagnostics of the learned map and of
+        the policies (``train/g_image_width``, ``train/g_jacobian_min_singular_value``,
+        ``train/saturated_action_fraction``, ``train/abstract_policy_outside_image`` (``"separate"``),
+        ``train/actor_grad_ratio`` and ``train/actor_grad_cosine``: the abstract side's gradient on the acting
+        policy (lifting or -Q_bar) against the SAC actor loss's); 0: never
     :param use_sde: not supported
     :param sde_sample_freq: not supported
     :param use_sde_at_warmup: not supported
@@ -129,17 +152,20 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         target_entropy: str | float = "auto",
         abstract_ent_coef: str | float = "shared",
         abstract_target_entropy: str | float = "auto",
+        abstract_policy: str = "separate",
         lift_to: str = "both",
         hpg_update: str = "sum",
         lifting_coef: float = 100.0,
         lifting_samples: int = 100,
         single_critic: bool = False,
+        detach_abstract_critic_inputs: bool = False,
         lax_loss_coef: float = 1.0,
         transition_loss_coef: float = 1.0,
         reward_loss_coef: float = 1.0,
         lax_transition_weight: float | None = None,
         augment_images: bool | None = None,
         augmentation_pad: int = 4,
+        diagnostics_interval: int = 100,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
@@ -152,11 +178,23 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         _init_setup_model: bool = True,
     ):
         env = self._check_env_spaces(env, verbose, "HomomorphicSAC")
+        if abstract_policy not in ABSTRACT_POLICIES:
+            raise ValueError(f"abstract_policy must be one of {ABSTRACT_POLICIES}, got {abstract_policy!r}")
+        if abstract_policy == "pushforward" and lift_to != "both":
+            raise ValueError(
+                "Inconsistent hyper-parameters: lift_to chooses which policies the lifting loss of "
+                "abstract_policy='separate' updates; abstract_policy='pushforward' has no lifting loss."
+            )
+        if abstract_policy == "pushforward" and abstract_ent_coef != "shared":
+            raise ValueError(
+                "Inconsistent hyper-parameters: abstract_policy='pushforward' has no abstract policy network and "
+                f"uses the acting policy's entropy, so abstract_ent_coef must stay 'shared' (got {abstract_ent_coef!r})."
+            )
         if lift_to not in LIFT_TO:
             raise ValueError(f"lift_to must be one of {LIFT_TO}, got {lift_to!r}")
         if hpg_update not in HPG_UPDATES:
             raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
-        if hpg_update == "hpg_only" and lift_to != "both":
+        if hpg_update == "hpg_only" and abstract_policy == "separate" and lift_to != "both":
             raise ValueError(
                 "Inconsistent hyper-parameters: hpg_update='hpg_only' trains the acting policy only through the "
                 "lifting loss, which needs lift_to='both' (with lift_to='abstract' the acting policy would never learn)."
@@ -211,6 +249,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         self.policy_delay = policy_delay
         self.abstract_ent_coef = abstract_ent_coef
         self.abstract_target_entropy = abstract_target_entropy
+        self.abstract_policy = abstract_policy
         self.lift_to = lift_to
         self.hpg_update = hpg_update
         self.lifting_coef = float(lifting_coef)
@@ -226,6 +265,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             augment_images=augment_images,
             augmentation_pad=augmentation_pad,
             single_critic=single_critic,
+            detach_abstract_critic_inputs=detach_abstract_critic_inputs,
+            diagnostics_interval=diagnostics_interval,
         )
         if _init_setup_model:
             self._setup_model()
@@ -269,6 +310,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         elif self.abstract_ent_coef != "shared":
             self.abstract_ent_coef_tensor = th.tensor(float(self.abstract_ent_coef), device=self.device)
 
+    def _algorithm_policy_kwargs(self) -> dict[str, Any]:
+        return dict(super()._algorithm_policy_kwargs(), abstract_policy=self.abstract_policy)
+
     def _create_aliases(self) -> None:
         super()._create_aliases()
         self._create_homomorphic_aliases()
@@ -292,21 +336,21 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     def _temperature_optimizers(self) -> list[th.optim.Optimizer]:
         return [opt for opt in [self.ent_coef_optimizer, self.abstract_ent_coef_optimizer] if opt is not None]
 
+    def _actor_optimizers(self) -> list[th.optim.Optimizer]:
+        """The acting policy's optimiser and, with ``abstract_policy="separate"``, pi_bar's."""
+        if self.abstract_actor is None:
+            return [self.actor.optimizer]
+        return [self.actor.optimizer, self.abstract_actor.optimizer]
+
     # ------------------------------------------------------------------ training
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate(
-            [
-                self.actor.optimizer,
-                self.critic.optimizer,
-                self.abstract_actor.optimizer,
-                *self._homomorphic_optimizers(),
-            ]
-        )
+        self._update_learning_rate([self.critic.optimizer, *self._actor_optimizers(), *self._homomorphic_optimizers()])
         for optimizer in self._temperature_optimizers():
             update_learning_rate(optimizer, self.ent_coef_lr_schedule(self._current_progress_remaining))
         logs = self._new_logs()
+        g_image = None  # the actor-side diagnostics wait for the next actor update
 
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -315,10 +359,13 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
                 losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
+            if self._diagnostics_due():
+                g_image = self._log_map_diagnostics(batch, logs)
 
             if self._n_updates % self.policy_delay == 0:
                 with record_function("dhpg/actor_update"):
-                    self._update_actors(batch, logs)
+                    self._update_actors(batch, logs, g_image=g_image)
+                g_image = None
             if self._n_updates % self.target_update_interval == 0:
                 self._polyak_update_targets()
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
@@ -340,25 +387,29 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             next_actor_features = policy.actor_features(batch.next_observations, batch.next_features)
             mean, log_std = actor_distribution_from_features(self.actor, next_actor_features)
             next_actions, next_log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std)
+            next_log_prob = next_log_prob.reshape(-1, 1)
             next_q = th.cat(policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
-            next_q = next_q.min(dim=1, keepdim=True)[0] - self._ent_coef() * next_log_prob.reshape(-1, 1)
+            next_q = next_q.min(dim=1, keepdim=True)[0] - self._ent_coef() * next_log_prob
             target_q_values = batch.rewards + (1 - batch.dones) * batch.discounts * next_q
 
-            # Abstract MDP: a_bar' ~ pi_bar_targ(. | f(s')), soft n-step target
+            # Abstract MDP, soft n-step target: a_bar' ~ pi_bar_targ(. | f(s')) ("separate"), or a_bar' = g(s', a')
+            # with the acting policy's a' and entropy bonus ("pushforward": the actual target mapped through h)
             next_abstract_states = self.homomorphism.encode_state(batch.next_features)
-            next_abstract_actions, next_abstract_log_prob = self.abstract_actor_target.action_log_prob(
-                next_abstract_states
-            )
+            if self.abstract_actor_target is None:
+                next_abstract_actions = self.homomorphism.encode_action(batch.next_features, next_actions)
+                next_abstract_entropy_bonus = -self._ent_coef() * next_log_prob
+            else:
+                next_abstract_actions, next_abstract_log_prob = self.abstract_actor_target.action_log_prob(
+                    next_abstract_states
+                )
+                next_abstract_entropy_bonus = -self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
             next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
-            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0]
-            next_abstract_q = next_abstract_q - self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
+            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0] + next_abstract_entropy_bonus
             target_abstract_q = batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
 
         current_q_values = policy.q_values(self.critic, batch.features, batch.actions)
         homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
-        current_abstract_q = self.abstract_critic(
-            homomorphism_losses.abstract_states.detach(), homomorphism_losses.abstract_actions.detach()
-        )
+        current_abstract_q = self._current_abstract_q_values(homomorphism_losses)
         return CriticLosses(
             critic=0.5 * self._td_loss(current_q_values, target_q_values),
             abstract_critic=0.5 * self._td_loss(current_abstract_q, target_abstract_q),
@@ -379,6 +430,12 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         :param actor_features: the acting policy's input (detached shared features, or its own encoder's)
         :param abstract_states: f(s) (detached), the input of pi_bar
         """
+        return self._lifting_loss_and_samples(states, actor_features, abstract_states)[0]
+
+    def _lifting_loss_and_samples(
+        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`_lifting_loss` and the K samples of pi_bar it drew, ``(K, batch, abstract_action_dim)``."""
         n_samples = self.lifting_samples
         mean, log_std = actor_distribution_from_features(self.actor, actor_features)
         actions = sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
@@ -389,19 +446,18 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         abstract_actions = sample_squashed(abstract_mean, abstract_log_std, n_samples)
         mean_error = (lifted.mean(dim=0) - abstract_actions.mean(dim=0)).pow(2)
         std_error = (lifted.std(dim=0) - abstract_actions.std(dim=0)).pow(2)
-        return (mean_error + std_error).sum(dim=1).mean()
+        return (mean_error + std_error).sum(dim=1).mean(), abstract_actions
 
-    def _timed_lifting_loss(
-        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
-    ) -> th.Tensor:
-        with record_function("dhpg/lifting_loss"):
-            return self._lifting_loss(states, actor_features, abstract_states)
-
-    def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
+    def _actor_losses(self, batch: EncodedBatch, g_image: th.Tensor | None = None) -> dict[str, th.Tensor]:
         """
-        SAC loss of the acting policy, stochastic HPG (abstract SAC) loss of pi_bar, lifting loss, and the
-        temperature losses, on detached states (their gradients never reach the encoder, critics, f or g
-        through an optimiser step).
+        SAC loss of the acting policy, the abstract side's losses and the temperature losses, on detached states
+        (their gradients never reach the encoder, critics, f or g through an optimiser step). The abstract side:
+        with ``"separate"``, the stochastic HPG (abstract SAC) loss of pi_bar and the lifting loss; with
+        ``"pushforward"``, ``hpg_loss`` = -Q_bar(f(s), g(s, a)), a ~ pi_up, reparameterised.
+
+        :param g_image: g's image over the probe actions on the batch's states: if given, the diagnostics
+            (saturation, pi_bar outside g's image, abstract-to-SAC gradient ratio) are added as floats-in-tensors
+            under ``"diagnostics/..."`` keys
         """
         states = batch.features.detach()
         with th.no_grad():
@@ -411,47 +467,71 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         actions_pi, log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std)
         log_prob = log_prob.reshape(-1, 1)
         q_pi = th.cat(self.policy.q_values(self.critic, states, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
-        actor_loss = (self._ent_coef() * log_prob - q_pi).mean()
+        losses = dict(actor_loss=(self._ent_coef() * log_prob - q_pi).mean(), entropy=-log_prob.mean().detach())
 
-        abstract_actions_pi, abstract_log_prob = self.abstract_actor.action_log_prob(abstract_states)
-        abstract_log_prob = abstract_log_prob.reshape(-1, 1)
-        abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1).min(
-            dim=1, keepdim=True
-        )[0]
-        abstract_actor_loss = (self._abstract_ent_coef() * abstract_log_prob - abstract_q_pi).mean()
+        if self.abstract_actor is None:  # pushforward: a_bar = g(s, a), a ~ pi_up
+            abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
+            abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1)
+            losses["hpg_loss"] = -abstract_q_pi.min(dim=1, keepdim=True)[0].mean()
+            abstract_side = losses["hpg_loss"]
+        else:
+            abstract_actions_pi, abstract_log_prob = self.abstract_actor.action_log_prob(abstract_states)
+            abstract_log_prob = abstract_log_prob.reshape(-1, 1)
+            abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1)
+            abstract_q_pi = abstract_q_pi.min(dim=1, keepdim=True)[0]
+            losses["abstract_actor_loss"] = (self._abstract_ent_coef() * abstract_log_prob - abstract_q_pi).mean()
+            with record_function("dhpg/lifting_loss"):
+                lifting_loss, abstract_samples = self._lifting_loss_and_samples(states, actor_features, abstract_states)
+            losses["lifting_loss"] = lifting_loss
+            losses["abstract_entropy"] = -abstract_log_prob.mean().detach()
+            abstract_side = self.lifting_coef * lifting_loss
+            if g_image is not None:
+                losses["diagnostics/abstract_policy_outside_image"] = th.tensor(
+                    fraction_outside_image(g_image, abstract_samples.detach())
+                )
+        if g_image is not None:
+            ratio, cosine = gradient_norm_ratio(abstract_side, losses["actor_loss"], self.policy.actor_parameters())
+            losses["diagnostics/actor_grad_ratio"] = th.tensor(ratio)
+            losses["diagnostics/actor_grad_cosine"] = th.tensor(cosine)
+            losses["diagnostics/saturated_action_fraction"] = th.tensor(self._saturated_fraction(actions_pi))
 
-        losses = dict(
-            actor_loss=actor_loss,
-            abstract_actor_loss=abstract_actor_loss,
-            lifting_loss=self._timed_lifting_loss(states, actor_features, abstract_states),
-            entropy=-log_prob.mean().detach(),
-            abstract_entropy=-abstract_log_prob.mean().detach(),
-        )
         if self.ent_coef_optimizer is not None:
             losses["ent_coef_loss"] = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
-        if self.abstract_ent_coef_optimizer is not None:
+        if self.abstract_actor is not None and self.abstract_ent_coef_optimizer is not None:
             losses["abstract_ent_coef_loss"] = -(
                 self.log_abstract_ent_coef * (abstract_log_prob.detach() + self.abstract_target_entropy)
             ).mean()
+        losses["_entropy_term"] = (self._ent_coef() * log_prob).mean()
         return losses
 
-    def _update_actors(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> None:
-        """One step of both actors (SAC + HPG + lifting losses) and of the temperatures."""
-        losses = self._actor_losses(batch)
+    def _policy_loss(self, losses: dict[str, th.Tensor]) -> th.Tensor:
+        """What the actor optimisers minimise, by ``abstract_policy`` and ``hpg_update``."""
+        if self.abstract_actor is None:
+            acting = losses["actor_loss"] if self.hpg_update == "sum" else losses["_entropy_term"]
+            return acting + losses["hpg_loss"]
         policy_loss = losses["abstract_actor_loss"] + self.lifting_coef * losses["lifting_loss"]
         if self.hpg_update == "sum":
             policy_loss = policy_loss + losses["actor_loss"]
+        return policy_loss
+
+    def _update_actors(
+        self, batch: EncodedBatch, logs: dict[str, list[float]], g_image: th.Tensor | None = None
+    ) -> None:
+        """One step of the actor(s) (SAC + the abstract side's losses) and of the temperatures."""
+        losses = self._actor_losses(batch, g_image=g_image)
         temperature_loss = sum(losses[key] for key in ["ent_coef_loss", "abstract_ent_coef_loss"] if key in losses)
-        optimizers = [self.actor.optimizer, self.abstract_actor.optimizer, *self._temperature_optimizers()]
+        optimizers = [*self._actor_optimizers(), *self._temperature_optimizers()]
         for optimizer in optimizers:
             optimizer.zero_grad(set_to_none=True)
-        (policy_loss + temperature_loss).backward()
+        (self._policy_loss(losses) + temperature_loss).backward()
         for optimizer in optimizers:
             optimizer.step()
         for key, value in losses.items():
-            logs[key].append(value.item())
+            if not key.startswith("_"):
+                logs[key.removeprefix("diagnostics/")].append(value.item())
         logs["ent_coef"].append(self._ent_coef().item())
-        logs["abstract_ent_coef"].append(self._abstract_ent_coef().item())
+        if self.abstract_actor is not None:
+            logs["abstract_ent_coef"].append(self._abstract_ent_coef().item())
 
     def learn(
         self: SelfHomomorphicSAC,
@@ -483,7 +563,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
-        state_dicts = [*state_dicts, *self._homomorphic_state_dicts(), "abstract_actor.optimizer"]
+        state_dicts = [*state_dicts, *self._homomorphic_state_dicts()]
+        if self.abstract_policy == "separate":
+            state_dicts.append("abstract_actor.optimizer")
         if self.abstract_ent_coef_optimizer is not None:
             state_dicts.append("abstract_ent_coef_optimizer")
             tensors = [*tensors, "log_abstract_ent_coef"]

@@ -62,10 +62,12 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         ``dict(state_indices=[...], action_indices=[...])`` (coordinate projections; the paper's "DHPG + true
         (f, g)", e.g. ``dict(state_indices=[0, 2], action_indices=[0])`` for ``MountainCar3D-v0``)
     :param single_critic: The actual critic also serves as the abstract critic (needs equal dimensions)
+    :param abstract_policy: ``"separate"``: a pi_bar network (with target) coupled to pi_up by the lifting loss;
+        ``"pushforward"``: no pi_bar network, the abstract policy is pi_up pushed through g (set by the algorithm)
     """
 
-    abstract_actor: Actor
-    abstract_actor_target: Actor
+    abstract_actor: Actor | None
+    abstract_actor_target: Actor | None
 
     def __init__(
         self,
@@ -92,6 +94,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         abstract_actor_net_arch: list[int] | None = None,
         single_critic: bool = False,
         true_homomorphism: dict[str, list[int]] | None = None,
+        abstract_policy: str = "separate",
     ):
         check_observation_space(observation_space, "HomomorphicSAC")
         if not isinstance(action_space, spaces.Box):
@@ -110,6 +113,9 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
             true_homomorphism,
         )
         self.abstract_actor_net_arch = None if abstract_actor_net_arch is None else list(abstract_actor_net_arch)
+        if abstract_policy not in ("separate", "pushforward"):
+            raise ValueError(f"abstract_policy must be 'separate' or 'pushforward', got {abstract_policy!r}")
+        self.abstract_policy = abstract_policy
         super().__init__(
             observation_space,
             action_space,
@@ -151,6 +157,10 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
             critic_net_arch=self.critic_kwargs["net_arch"],
             n_critics=self.critic_kwargs["n_critics"],
         )
+        self.critic_target.set_training_mode(False)
+        self.abstract_actor = self.abstract_actor_target = None
+        if self.abstract_policy == "pushforward":
+            return
         abstract_state_space = spaces.Box(-np.inf, np.inf, (self.abstract_state_dim,), np.float32)
         abstract_action_space = spaces.Box(-1.0, 1.0, (self.abstract_action_dim,), np.float32)
         abstract_actor_kwargs = dict(
@@ -168,17 +178,20 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         self.abstract_actor_target = copy.deepcopy(self.abstract_actor)
         self.abstract_actor.optimizer = self._make_optimizer(list(self.abstract_actor.parameters()), lr_schedule)
 
-        self.critic_target.set_training_mode(False)
         self.abstract_actor_target.set_training_mode(False)
 
     def target_network_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        if self.abstract_actor is None:
+            return super().target_network_pairs()
         return [*super().target_network_pairs(), (self.abstract_actor, self.abstract_actor_target)]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(self._homomorphic_constructor_parameters())
         data.update(
-            share_features_extractor=self.share_features_extractor, abstract_actor_net_arch=self.abstract_actor_net_arch
+            share_features_extractor=self.share_features_extractor,
+            abstract_actor_net_arch=self.abstract_actor_net_arch,
+            abstract_policy=self.abstract_policy,
         )
         return data
 
@@ -186,7 +199,8 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         super().set_training_mode(mode)
         self.homomorphism.train(mode)
         self.abstract_critic.train(mode)
-        self.abstract_actor.set_training_mode(mode)
+        if self.abstract_actor is not None:
+            self.abstract_actor.set_training_mode(mode)
 
 
 MlpPolicy = HomomorphicSACPolicy

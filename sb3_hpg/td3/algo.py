@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import polyak_update
 from torch.profiler import record_function
 
+from sb3_hpg.common.homomorphism import gradient_norm_ratio
 from sb3_hpg.common.noise import LinearNormalActionNoise
 from sb3_hpg.common.off_policy import CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
@@ -69,6 +70,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
     :param hpg_update: how DPG and HPG update the actor (paper appendix F.3): ``"sum"`` (one step on the summed
         loss, default), ``"independent"`` (a DPG step, then an HPG step), ``"hpg_only"`` (HPG only)
     :param single_critic: one critic serves both MDPs (the abstract critic is the actual one)
+    :param detach_abstract_critic_inputs: ``False`` (default, the paper's L_abstract_critic(psi_bar, phi, eta)):
+        the abstract critic's TD gradient also trains f, g and the encoder; ``True``: the authors' code, Q_bar
+        reads f(s), g(s, a) detached and nothing keeps g from ignoring the action (``benchmarks/RESULTS.md``)
     :param lax_loss_coef: weight of the lax bisimulation loss
     :param transition_loss_coef: weight of the abstract transition loss
     :param reward_loss_coef: weight of the abstract reward loss
@@ -79,6 +83,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
     :param exploration_noise_initial: initial SD of the default exploration noise
     :param exploration_noise_final: final SD of the default exploration noise
     :param exploration_noise_steps: length of the linear SD schedule, in steps of each environment
+    :param diagnostics_interval: every this many gradient steps, log the diagnostics of the learned map
+        (``train/g_image_width``, ``train/g_jacobian_min_singular_value``, ``train/saturated_action_fraction``,
+        ``train/actor_grad_ratio`` and ``train/actor_grad_cosine`` of the HPG against the DPG gradient); 0: never
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments of the policy (``abstract_state_dim``, ``abstract_action_dim``,
@@ -114,6 +121,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         target_noise_clip: float = 0.3,
         hpg_update: str = "sum",
         single_critic: bool = False,
+        detach_abstract_critic_inputs: bool = False,
         lax_loss_coef: float = 1.0,
         transition_loss_coef: float = 1.0,
         reward_loss_coef: float = 1.0,
@@ -123,6 +131,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         exploration_noise_initial: float = 1.0,
         exploration_noise_final: float = 0.1,
         exploration_noise_steps: int = 100_000,
+        diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -182,6 +191,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             augment_images=augment_images,
             augmentation_pad=augmentation_pad,
             single_critic=single_critic,
+            detach_abstract_critic_inputs=detach_abstract_critic_inputs,
+            diagnostics_interval=diagnostics_interval,
         )
         if self.action_noise is None and getattr(self, "action_space", None) is not None:
             assert isinstance(self.action_space, spaces.Box)
@@ -202,6 +213,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer, *self._homomorphic_optimizers()])
         logs = self._new_logs()
+        diagnostics_pending = False  # the actor-side diagnostics wait for the next actor update
 
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -210,10 +222,14 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
                 losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
+            if self._diagnostics_due():
+                self._log_map_diagnostics(batch, logs)
+                diagnostics_pending = True
 
             if self._n_updates % self.policy_delay == 0:
                 with record_function("dhpg/actor_update"):
-                    self._update_actor(batch, logs)
+                    self._update_actor(batch, logs, diagnostics=diagnostics_pending)
+                diagnostics_pending = False
                 self._polyak_update_targets()
                 polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
@@ -246,9 +262,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
 
         current_q_values = policy.q_values(self.critic, batch.features, batch.actions)
         homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
-        current_abstract_q = self.abstract_critic(
-            homomorphism_losses.abstract_states.detach(), homomorphism_losses.abstract_actions.detach()
-        )
+        current_abstract_q = self._current_abstract_q_values(homomorphism_losses)
         return CriticLosses(
             critic=self._td_loss(current_q_values, target_q_values),
             abstract_critic=self._td_loss(current_abstract_q, target_abstract_q),
@@ -258,10 +272,12 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             abstract_q_values=current_abstract_q[0],
         )
 
-    def _actor_losses(self, batch: EncodedBatch) -> tuple[th.Tensor, th.Tensor]:
+    def _actor_losses(self, batch: EncodedBatch) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """
         DPG loss -Q(s, pi(s)) and HPG loss -Q_bar(f(s), g(s, pi(s))) on detached states: their gradient
         reaches the actor's parameters (and the critics', f's and g's .grad, which are never stepped by it).
+
+        :return: the DPG loss, the HPG loss and the actions pi(s)
         """
         states = batch.features.detach()
         with th.no_grad():
@@ -270,17 +286,25 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         dpg_loss = -self.policy.q_values(self.critic, states, actions_pi)[0].mean()
         abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
         hpg_loss = -self.abstract_critic.q1_forward(abstract_states, abstract_actions_pi).mean()
-        return dpg_loss, hpg_loss
+        return dpg_loss, hpg_loss, actions_pi
 
-    def _update_actor(self, batch: EncodedBatch, logs: dict[str, list[float]]) -> None:
-        """DPG + HPG actor update(s) (paper appendix F.3 variants); the encoder and critics are not stepped."""
+    def _update_actor(self, batch: EncodedBatch, logs: dict[str, list[float]], diagnostics: bool = False) -> None:
+        """
+        DPG + HPG actor update(s) (paper appendix F.3 variants); the encoder and critics are not stepped.
+        With ``diagnostics``, also log the saturation of pi(s) and the HPG-to-DPG gradient ratio on the actor.
+        """
 
         def step(loss: th.Tensor) -> None:
             self.actor.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.actor.optimizer.step()
 
-        dpg_loss, hpg_loss = self._actor_losses(batch)
+        dpg_loss, hpg_loss, actions_pi = self._actor_losses(batch)
+        if diagnostics:
+            ratio, cosine = gradient_norm_ratio(hpg_loss, dpg_loss, self.policy.actor_parameters())
+            logs["actor_grad_ratio"].append(ratio)
+            logs["actor_grad_cosine"].append(cosine)
+            logs["saturated_action_fraction"].append(self._saturated_fraction(actions_pi))
         if self.hpg_update == "sum":
             actor_loss = dpg_loss + hpg_loss
             step(actor_loss)
@@ -289,7 +313,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             step(actor_loss)
         else:  # independent: a DPG step, then an HPG step with the updated actor
             step(dpg_loss)
-            _, hpg_loss = self._actor_losses(batch)
+            _, hpg_loss, _ = self._actor_losses(batch)
             step(hpg_loss)
             actor_loss = dpg_loss + hpg_loss
         logs["actor_loss"].append(actor_loss.item())
