@@ -41,9 +41,9 @@ def algo_spec(
 
     HomomorphicSAC names are ``hpg_sac`` followed by ``_``-separated tokens: ``sep`` (``abstract_policy="separate"``)
     or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
-    the authors' detached abstract critic; ``grad`` sets ``False``), ``abstract`` (``lift_to="abstract"``),
-    ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``. HomomorphicTD3: ``hpg_td3`` with ``det`` or
-    ``grad``. An option no token names keeps the package default (recorded in each run's ``constructor_kwargs``).
+    the authors' detached abstract critic; ``grad`` sets ``False``), ``spread`` (``action_spread_coef=1``), ``abstract`` (``lift_to="abstract"``),
+    ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``. HomomorphicTD3: ``hpg_td3`` with ``det``,
+    ``grad`` or ``spread``. An option no token names keeps the package default (recorded in each run's ``constructor_kwargs``).
     """
     noise_steps = max(steps // 2, 1)
     name = LEGACY_NAMES.get(name, name)
@@ -56,9 +56,12 @@ def algo_spec(
         if name == "td3":
             return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), NET
         for token in tokens:
-            if token not in detach:
+            if token in detach:
+                kwargs["detach_abstract_critic_inputs"] = detach[token]
+            elif token == "spread":
+                kwargs["action_spread_coef"] = 1.0
+            else:
                 raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
-            kwargs["detach_abstract_critic_inputs"] = detach[token]
         return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), NET
     if name.startswith("hpg_sac") or name == "sac":
         kwargs = dict(SHARED, ent_coef="auto_0.01", target_update_interval=2)
@@ -75,6 +78,8 @@ def algo_spec(
                 kwargs["abstract_policy"] = "pushforward"
             elif token in detach:
                 kwargs["detach_abstract_critic_inputs"] = detach[token]
+            elif token == "spread":  # the anti-collapse term of g, weight 1
+                kwargs["action_spread_coef"] = 1.0
             elif token.startswith("w") and token[1:].replace(".", "", 1).isdigit():
                 kwargs["lifting_coef"] = float(token[1:])
             elif token == "abstract":  # the authors' released form: lifting moves pi_bar only

@@ -40,24 +40,30 @@ def test_layout(pixel_model: HomomorphicSAC) -> None:
         assert set(module.parameters()) <= covered
 
 
-def test_critic_side_gradient_routing(pixel_model: HomomorphicSAC) -> None:
-    policy = pixel_model.policy
-    zero_grads(pixel_model)
-    losses = pixel_model._critic_losses(pixel_model._sample_encoded_batch(16))
+@pytest.mark.parametrize("detach", [False, True])
+def test_critic_side_gradient_routing(pixel_model: HomomorphicSAC, detach: bool) -> None:
+    model = copy.deepcopy(pixel_model)
+    model.detach_abstract_critic_inputs = detach
+    policy = model.policy
+    hom = policy.homomorphism
+    zero_grads(model)
+    losses = model._critic_losses(model._sample_encoded_batch(16))
     losses.abstract_critic.backward()
     assert grads_nonzero(policy.abstract_critic)
+    # the paper's form trains f, g and E by the abstract TD loss; the authors' detached form does not
+    for module in [hom.state_encoder, hom.action_encoder, policy.critic.features_extractor]:
+        assert grads_nonzero(module) is not detach
     for module in [
-        policy.critic.features_extractor,
-        policy.homomorphism,
-        policy.critic,
-        policy.actor,
-        policy.abstract_actor,
+        hom.transition_model,
+        hom.reward_model,
+        th.nn.ModuleList(policy.critic.q_networks),
+        actor_head(policy),
     ]:
         assert not grads_nonzero(module)
-    zero_grads(pixel_model)
-    losses = pixel_model._critic_losses(pixel_model._sample_encoded_batch(16))
+    assert not grads_nonzero(policy.abstract_actor)
+    zero_grads(model)
+    losses = model._critic_losses(model._sample_encoded_batch(16))
     losses.homomorphism.backward()
-    hom = policy.homomorphism
     for module in [
         hom.state_encoder,
         hom.action_encoder,
@@ -279,3 +285,105 @@ def test_true_homomorphism_projections() -> None:
     assert np.isfinite(model.logger.name_to_value["train/value_equivalence_error"])
     with pytest.raises(ValueError, match="out of range"):
         make_model(pixels=False, policy_kwargs=dict(true_homomorphism=dict(state_indices=[0, 7], action_indices=[0])))
+
+
+# ---------------------------------------------------------------------- abstract_policy="pushforward"
+
+
+@pytest.fixture(scope="module")
+def pushforward_model() -> HomomorphicSAC:
+    return filled(make_model(pixels=True, abstract_policy="pushforward"))
+
+
+def test_pushforward_layout(pushforward_model: HomomorphicSAC) -> None:
+    policy = pushforward_model.policy
+    assert policy.abstract_policy == "pushforward"
+    assert policy.abstract_actor is None and pushforward_model.abstract_actor is None
+    covered = set(pushforward_model._target_parameters)
+    for module in [policy.critic_target, policy.abstract_critic_target]:
+        assert set(module.parameters()) <= covered
+    assert pushforward_model._actor_optimizers() == [policy.actor.optimizer]
+
+
+def test_pushforward_abstract_target_is_the_actual_target_mapped_through_h(pushforward_model: HomomorphicSAC) -> None:
+    """Q_bar's soft target: a_bar' = g(s', a'), a' ~ pi_up(. | s'), with the acting policy's entropy bonus."""
+    from sb3_hpg.sac.policies import actor_distribution_from_features
+
+    model = pushforward_model
+    batch = model._sample_encoded_batch(16)
+    th.manual_seed(3)
+    loss = model._critic_losses(batch).abstract_critic
+    th.manual_seed(3)
+    with th.no_grad():
+        hom = model.homomorphism
+        mean, log_std = actor_distribution_from_features(model.actor, batch.next_features)
+        next_actions, next_log_prob = model.actor.action_dist.log_prob_from_params(mean, log_std)
+        next_abstract_states = hom.encode_state(batch.next_features)
+        next_q = th.cat(
+            model.abstract_critic_target(next_abstract_states, hom.encode_action(batch.next_features, next_actions)),
+            dim=1,
+        ).min(dim=1, keepdim=True)[0]
+        next_q = next_q - model._ent_coef() * next_log_prob.reshape(-1, 1)
+        target = batch.rewards + (1 - batch.dones) * batch.discounts * next_q
+        current = model.abstract_critic(
+            hom.encode_state(batch.features), hom.encode_action(batch.features, batch.actions)
+        )
+        expected = 0.5 * sum(th.nn.functional.mse_loss(q, target) for q in current)
+    assert th.allclose(loss.detach(), expected, rtol=1e-5), (loss, expected)
+
+
+@pytest.mark.parametrize("hpg_update", ["sum", "hpg_only"])
+def test_pushforward_hpg_reaches_the_acting_policy_only(pushforward_model: HomomorphicSAC, hpg_update: str) -> None:
+    model = copy.deepcopy(pushforward_model)
+    model.hpg_update = hpg_update
+    policy = model.policy
+    zero_grads(model)
+    losses = model._actor_losses(model._sample_encoded_batch(16))
+    assert "lifting_loss" not in losses and "abstract_actor_loss" not in losses
+    losses["hpg_loss"].backward()
+    assert grads_nonzero(actor_head(policy))
+    frozen = [policy.critic, policy.critic_target, policy.homomorphism, policy.abstract_critic]
+    before = [params(m) for m in frozen]
+    actor_before = params(actor_head(policy))
+    logs = model._new_logs()
+    model._update_actors(model._sample_encoded_batch(16), logs)
+    assert changed(actor_before, actor_head(policy))
+    for b, module in zip(before, frozen, strict=True):
+        assert not changed(b, module)
+    assert np.isfinite(logs["hpg_loss"][0]) and "abstract_ent_coef" not in logs
+    # hpg_only keeps the entropy term but not -Q: the loss stepped differs from "sum" by exactly -Q's mean
+    batch = model._sample_encoded_batch(16)
+    th.manual_seed(0)
+    losses = model._actor_losses(batch)
+    expected = (losses["actor_loss"] if hpg_update == "sum" else losses["_entropy_term"]) + losses["hpg_loss"]
+    assert th.allclose(model._policy_loss(losses), expected)
+
+
+def test_pushforward_trains_logs_and_round_trips(tmp_path) -> None:
+    policy_kwargs = dict(algo_helpers.SMALL_MLP)
+    model = make_model(pixels=False, abstract_policy="pushforward", learning_starts=40, diagnostics_interval=2)
+    model.learn(120)
+    logged = model.logger.name_to_value
+    for key in ["train/hpg_loss", "train/actor_loss", "train/abstract_critic_loss", "train/value_equivalence_error"]:
+        assert key in logged and np.isfinite(logged[key]), key
+    assert "train/lifting_loss" not in logged and "abstract_policy_outside_image" not in model.last_train_logs
+    observations = np.stack([model.observation_space.sample() for _ in range(5)])
+    actions = model.predict(observations, deterministic=True)[0]
+    model.save(tmp_path / "model.zip")
+    # load with the very policy_kwargs the model was built with (SB3's test_save_load_large_model)
+    loaded = HomomorphicSAC.load(tmp_path / "model.zip", env=model.get_env(), policy_kwargs=policy_kwargs)
+    assert loaded.abstract_policy == "pushforward" and loaded.policy.abstract_actor is None
+    assert loaded.policy_kwargs == policy_kwargs
+    np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
+    loaded.learn(40, reset_num_timesteps=False)
+
+
+def test_pushforward_inconsistent_hyper_parameters() -> None:
+    with pytest.raises(ValueError, match="abstract_policy must be"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_policy="lifted")
+    with pytest.raises(ValueError, match="no lifting loss"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_policy="pushforward", lift_to="abstract")
+    with pytest.raises(ValueError, match="abstract_ent_coef must stay 'shared'"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_policy="pushforward", abstract_ent_coef="auto")
+    with pytest.raises(ValueError, match="Inconsistent abstract_policy"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_policy="pushforward"))

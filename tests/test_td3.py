@@ -39,11 +39,28 @@ def test_shared_encoder_layout(pixel_model: HomomorphicTD3) -> None:
     assert len(pixel_model._online_parameters) == len(set(pixel_model._online_parameters))
 
 
-def test_abstract_critic_loss_reaches_only_the_abstract_critic(pixel_model: HomomorphicTD3) -> None:
+def test_abstract_critic_loss_trains_q_bar_f_g_and_the_encoder_by_default(pixel_model: HomomorphicTD3) -> None:
+    """The paper's L_abstract_critic(psi_bar, phi, eta): the abstract TD gradient reaches f, g and E too."""
+    assert pixel_model.detach_abstract_critic_inputs is False
     zero_grads(pixel_model)
     losses = pixel_model._critic_losses(pixel_model._sample_encoded_batch(16))
     losses.abstract_critic.backward()
     policy = pixel_model.policy
+    hom = policy.homomorphism
+    for module in [policy.abstract_critic, hom.state_encoder, hom.action_encoder, policy.critic.features_extractor]:
+        assert grads_nonzero(module)
+    for module in [hom.transition_model, hom.reward_model, th.nn.ModuleList(policy.critic.q_networks), policy.actor.mu]:
+        assert not grads_nonzero(module)
+
+
+def test_detached_abstract_critic_reaches_only_the_abstract_critic(pixel_model: HomomorphicTD3) -> None:
+    """The authors' form (detach_abstract_critic_inputs=True): Q_bar alone learns from its TD loss."""
+    model = copy.deepcopy(pixel_model)
+    model.detach_abstract_critic_inputs = True
+    zero_grads(model)
+    losses = model._critic_losses(model._sample_encoded_batch(16))
+    losses.abstract_critic.backward()
+    policy = model.policy
     assert grads_nonzero(policy.abstract_critic)
     for module in [policy.critic.features_extractor, policy.homomorphism, policy.critic, policy.actor]:
         assert not grads_nonzero(module)

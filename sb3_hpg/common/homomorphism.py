@@ -21,6 +21,7 @@ class HomomorphismLosses(NamedTuple):
     :param reward: reward term of L_h (eq. 31)
     :param abstract_states: s_bar_t = f(s_t), still attached to the graph
     :param abstract_actions: a_bar_t = g(s_t, a_t), still attached to the graph
+    :param action_spread: the anti-collapse term of g (:meth:`MDPHomomorphism.action_spread_loss`) when used
     """
 
     lax_bisimulation: th.Tensor
@@ -28,6 +29,7 @@ class HomomorphismLosses(NamedTuple):
     reward: th.Tensor
     abstract_states: th.Tensor
     abstract_actions: th.Tensor
+    action_spread: th.Tensor | None = None
 
 
 class GaussianTransitionModel(nn.Module):
@@ -195,6 +197,26 @@ class MDPHomomorphism(nn.Module):
     def forward(self, states: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """:return: (f(s), g(s, a))"""
         return self.encode_state(states), self.encode_action(states, actions)
+
+    def action_spread_loss(self, states: th.Tensor, n_actions: int = 8, target_std: float = 0.3) -> th.Tensor:
+        """
+        Anti-collapse term on g (a VICReg-style variance hinge, per state): for each state, the SD of every
+        abstract action dimension of g(s, a) over ``n_actions`` uniform actions a in [-1, 1]^|A| is pushed up to
+        ``target_std`` and left alone above it: ``mean relu(target_std - sqrt(Var_a g_k(s, a) + 1e-4))``. Scale-free
+        losses (the transition and reward models, the abstract critic) can absorb any shrinking of g, so nothing
+        else keeps g's image open. The identity map has SD 1/sqrt(3) = 0.577 per dimension; a map that ignores
+        some action directions (a true homomorphism of a symmetric task) still meets the target through the others.
+        The states are detached: the term shapes g, not the encoder.
+
+        :param states: s, ``(batch, state_dim)``
+        :param n_actions: uniform actions per state
+        :param target_std: the SD floor
+        """
+        states = states.detach()
+        actions = th.rand((n_actions, states.shape[0], self.action_dim), device=states.device) * 2.0 - 1.0
+        abstract_actions = self.encode_action(states.expand(n_actions, *states.shape), actions)
+        std = (abstract_actions.var(dim=0) + 1e-4).sqrt()
+        return th.relu(target_std - std).mean()
 
     def losses(
         self,

@@ -129,6 +129,8 @@ class HomomorphicOffPolicyMixin:
         single_critic: bool,
         detach_abstract_critic_inputs: bool,
         diagnostics_interval: int,
+        action_spread_coef: float,
+        action_spread_target: float,
     ) -> None:
         """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
         if int(diagnostics_interval) != diagnostics_interval or diagnostics_interval < 0:
@@ -143,6 +145,8 @@ class HomomorphicOffPolicyMixin:
             ("lax_loss_coef", lax_loss_coef),
             ("transition_loss_coef", transition_loss_coef),
             ("reward_loss_coef", reward_loss_coef),
+            ("action_spread_coef", action_spread_coef),
+            ("action_spread_target", action_spread_target),
         ]:
             if value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
@@ -158,6 +162,8 @@ class HomomorphicOffPolicyMixin:
         self.lax_loss_coef = float(lax_loss_coef)
         self.transition_loss_coef = float(transition_loss_coef)
         self.reward_loss_coef = float(reward_loss_coef)
+        self.action_spread_coef = float(action_spread_coef)
+        self.action_spread_target = float(action_spread_target)
         self.lax_transition_weight = lax_transition_weight
         self.augment_images = augment_images
         self.augmentation_pad = int(augmentation_pad)
@@ -297,6 +303,10 @@ class HomomorphicOffPolicyMixin:
             + self.transition_loss_coef * losses.transition
             + self.reward_loss_coef * losses.reward
         )
+        if self.action_spread_coef > 0:  # drawn only when used: a run without it is unchanged
+            spread = self.homomorphism.action_spread_loss(batch.features, target_std=self.action_spread_target)
+            losses = losses._replace(action_spread=spread)
+            total = total + self.action_spread_coef * spread
         return losses, total
 
     def _current_abstract_q_values(self, parts: HomomorphismLosses) -> tuple[th.Tensor, ...]:
@@ -380,6 +390,8 @@ class HomomorphicOffPolicyMixin:
         logs["lax_bisimulation_loss"].append(parts.lax_bisimulation.item())
         logs["transition_loss"].append(parts.transition.item())
         logs["reward_loss"].append(parts.reward.item())
+        if parts.action_spread is not None:
+            logs["action_spread_loss"].append(parts.action_spread.item())
         logs["homomorphism_loss"].append(losses.homomorphism.item())
         logs["value_equivalence_abs_error"].append(error)
         logs["value_equivalence_error"].append(normalised_error)

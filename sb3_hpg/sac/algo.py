@@ -105,6 +105,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     :param lax_loss_coef: weight of the lax bisimulation loss
     :param transition_loss_coef: weight of the abstract transition loss
     :param reward_loss_coef: weight of the abstract reward loss
+    :param action_spread_coef: weight of the anti-collapse term of g (per-state SD floor of g(s, .) over uniform
+        actions, :meth:`MDPHomomorphism.action_spread_loss`); 0 switches it off
+    :param action_spread_target: the SD floor of that term (the identity map has 0.577)
     :param lax_transition_weight: alpha of the lax bisimulation target (default: ``gamma``)
     :param augment_images: DrQ random-shift augmentation; default on for image observations
     :param augmentation_pad: maximal shift in pixels
@@ -163,6 +166,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         transition_loss_coef: float = 1.0,
         reward_loss_coef: float = 1.0,
         lax_transition_weight: float | None = None,
+        action_spread_coef: float = 0.0,
+        action_spread_target: float = 0.3,
         augment_images: bool | None = None,
         augmentation_pad: int = 4,
         diagnostics_interval: int = 100,
@@ -245,6 +250,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             device=device,
             _init_setup_model=False,
         )
+        # SB3's SAC writes use_sde into policy_kwargs; it is an algorithm option handed to the policy at build time
+        # (_algorithm_policy_kwargs), so the stored policy_kwargs stay the user's.
+        self.policy_kwargs = {key: value for key, value in self.policy_kwargs.items() if key != "use_sde"}
         self.ent_coef_learning_rate = ent_coef_learning_rate
         self.policy_delay = policy_delay
         self.abstract_ent_coef = abstract_ent_coef
@@ -267,6 +275,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             single_critic=single_critic,
             detach_abstract_critic_inputs=detach_abstract_critic_inputs,
             diagnostics_interval=diagnostics_interval,
+            action_spread_coef=action_spread_coef,
+            action_spread_target=action_spread_target,
         )
         if _init_setup_model:
             self._setup_model()
@@ -311,7 +321,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             self.abstract_ent_coef_tensor = th.tensor(float(self.abstract_ent_coef), device=self.device)
 
     def _algorithm_policy_kwargs(self) -> dict[str, Any]:
-        return dict(super()._algorithm_policy_kwargs(), abstract_policy=self.abstract_policy)
+        return dict(super()._algorithm_policy_kwargs(), abstract_policy=self.abstract_policy, use_sde=False)
 
     def _create_aliases(self) -> None:
         super()._create_aliases()

@@ -76,6 +76,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
     :param lax_loss_coef: weight of the lax bisimulation loss
     :param transition_loss_coef: weight of the abstract transition loss
     :param reward_loss_coef: weight of the abstract reward loss
+    :param action_spread_coef: weight of the anti-collapse term of g (per-state SD floor of g(s, .) over uniform
+        actions, :meth:`MDPHomomorphism.action_spread_loss`); 0 switches it off
+    :param action_spread_target: the SD floor of that term (the identity map has 0.577)
     :param lax_transition_weight: alpha, the weight of the W2 transition distance in the lax bisimulation
         target (default: ``gamma``, as in DBC)
     :param augment_images: DrQ random-shift augmentation; default on for image observations
@@ -126,6 +129,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         transition_loss_coef: float = 1.0,
         reward_loss_coef: float = 1.0,
         lax_transition_weight: float | None = None,
+        action_spread_coef: float = 0.0,
+        action_spread_target: float = 0.3,
         augment_images: bool | None = None,
         augmentation_pad: int = 4,
         exploration_noise_initial: float = 1.0,
@@ -193,6 +198,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             single_critic=single_critic,
             detach_abstract_critic_inputs=detach_abstract_critic_inputs,
             diagnostics_interval=diagnostics_interval,
+            action_spread_coef=action_spread_coef,
+            action_spread_target=action_spread_target,
         )
         if self.action_noise is None and getattr(self, "action_space", None) is not None:
             assert isinstance(self.action_space, spaces.Box)
