@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from common import RESULTS, machine
 
+MODELS = Path(__file__).resolve().parent / "models"
+
 # Shared settings of every algorithm (state observations, short CPU budgets): one place, so that the
 # comparison differs only by the algorithm.
 SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, tau=0.01, n_steps=3, learning_starts=1000)
@@ -114,7 +116,9 @@ def make_noise(spec: str | None, action_shape: tuple[int, ...]):
 
 
 def run(job: tuple) -> dict[str, Any]:
-    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism, hidden, train_freq = job
+    env_id, algo, seed, steps, eval_freq, eval_episodes, sac_noise, true_homomorphism, hidden, train_freq, save_dir = (
+        job
+    )
     import torch as th
 
     th.set_num_threads(1)
@@ -161,6 +165,9 @@ def run(job: tuple) -> dict[str, Any]:
             callback_after_eval=RecordTrainLogs(),
         )
         model.learn(steps, callback=callback)
+    if save_dir:  # the final model, e.g. for benchmarks/symmetry_error.py
+        Path(save_dir).mkdir(parents=True, exist_ok=True)
+        model.save(Path(save_dir) / f"{algo}_seed{seed}.zip")
     logged = {k: float(v) for k, v in model.logger.name_to_value.items() if k.startswith("train/")}
     logged.update({f"train/{k}": v for k, v in getattr(model, "last_train_logs", {}).items()})
     return dict(
@@ -232,6 +239,11 @@ def main() -> None:
     )
     parser.add_argument("--train-freq", type=int, default=1, help="env steps per gradient step (every algorithm)")
     parser.add_argument("--resume", action="store_true", help="keep the finished runs of <name>.partial.json")
+    parser.add_argument(
+        "--save-models",
+        action="store_true",
+        help="save each final model to benchmarks/models/<name>/<algo>_seed<k>.zip",
+    )
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
@@ -252,6 +264,7 @@ def main() -> None:
             true_homomorphism,
             args.hidden,
             args.train_freq,
+            str(MODELS / name) if args.save_models else None,
         )
         for algo in args.algos  # every seed of the first configuration first: a stopped batch has whole comparisons
         for seed in args.seeds
