@@ -118,6 +118,10 @@ class MDPHomomorphism(nn.Module):
       terminal transitions (after a termination the next observation is not a state of the task).
     - reward term of eq. 31: squared error of R_bar on a reparameterised sample of the predicted next
       abstract state against r_t.
+    - what else trains f and g, outside this module: the abstract critic's TD loss (the paper's
+      L_abstract_critic(psi_bar, phi, eta); the algorithms' ``detach_abstract_critic_inputs=False``, default) and,
+      optionally, :meth:`action_spread_loss`. The losses above are blind to the scale of g's output (tau_bar can
+      undo any shrinking), so on their own they let g collapse in the action: see ``benchmarks/RESULTS.md``.
 
     :param state_dim: dimension of the latent state s (the pixel encoder's features, or the observation)
     :param action_dim: dimension of the action a
