@@ -112,7 +112,7 @@ DIAGNOSTICS = [
     "algo_class, kwargs, extra",
     [
         (HomomorphicTD3, {}, []),
-        (HomomorphicSAC, dict(lifting_samples=8), ["train/abstract_policy_outside_image"]),
+        (HomomorphicSAC, dict(abstract_policy="separate", lifting_samples=8), ["train/abstract_policy_outside_image"]),
         (HomomorphicSAC, dict(abstract_policy="pushforward"), []),
     ],
 )

@@ -13,7 +13,10 @@ from sb3_hpg import HomomorphicSAC
 
 
 def make_model(pixels: bool = True, **kwargs) -> HomomorphicSAC:
-    kwargs.setdefault("lifting_samples", 16)
+    """A small model; the separate pi_bar with the lifting loss unless told otherwise (most tests are about it)."""
+    kwargs.setdefault("abstract_policy", "separate")
+    if kwargs["abstract_policy"] == "separate":
+        kwargs.setdefault("lifting_samples", 16)
     return algo_helpers.make_model(HomomorphicSAC, pixels, **kwargs)
 
 
@@ -256,13 +259,15 @@ def test_bad_input_errors() -> None:
     with pytest.raises(ValueError, match="uint8"):
         HomomorphicSAC("CnnPolicy", FloatImageEnv())
     with pytest.raises(ValueError, match="lift_to"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lift_to="actual")
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lift_to="actual", abstract_policy="separate")
     with pytest.raises(ValueError, match="Inconsistent"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lift_to="abstract", hpg_update="hpg_only")
+        HomomorphicSAC(
+            "MlpPolicy", "Pendulum-v1", lift_to="abstract", hpg_update="hpg_only", abstract_policy="separate"
+        )
     with pytest.raises(ValueError, match="lifting_samples"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lifting_samples=1)
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", lifting_samples=1, abstract_policy="separate")
     with pytest.raises(ValueError, match="abstract_ent_coef"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_ent_coef="auto_x")
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_ent_coef="auto_x", abstract_policy="separate")
     with pytest.raises(ValueError, match="gSDE"):
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", use_sde=True)
     with pytest.raises(ValueError, match="n_steps"):
@@ -386,4 +391,4 @@ def test_pushforward_inconsistent_hyper_parameters() -> None:
     with pytest.raises(ValueError, match="abstract_ent_coef must stay 'shared'"):
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_policy="pushforward", abstract_ent_coef="auto")
     with pytest.raises(ValueError, match="Inconsistent abstract_policy"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_policy="pushforward"))
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_policy="separate"))

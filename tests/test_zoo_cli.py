@@ -36,7 +36,7 @@ PIXEL_ENV_KWARGS = ["max_episode_steps:10", "height:32", "width:32", "render_qua
 TINY = ["learning_starts:10", "batch_size:8", "buffer_size:500"]
 TINY_BY_ALGO = {
     "hpg_td3": [],
-    "hpg_sac": ["lifting_samples:4"],
+    "hpg_sac": ["lifting_samples:4", "diagnostics_interval:4"],
     "td3": [],
     "sac": [],
     "drqv2": [],
@@ -188,7 +188,7 @@ def test_subprocess_train_enjoy(tmp_path):
     )
     assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
     assert_trained_run(tmp_path, "hpg_sac", STATE_ENV)
-    for key in ("value_equivalence_error", "lifting_loss", "abstract_actor_loss"):
+    for key in ("value_equivalence_error", "hpg_loss", "g_image_width"):  # the yaml's pushforward abstract policy
         assert np.isfinite(logged_value(train.stdout, key))
 
     enjoy = subprocess.run(
@@ -493,4 +493,4 @@ def test_subprocess_record_video_and_optimize(tmp_path):
     )
     assert "Number of finished trials:  2" in result.stdout
     report = pd.read_csv(next((tmp_path / "hpg_sac").glob("report_*.csv")))
-    assert len(report) == 2 and report["params_lifting_coef"].notna().all()
+    assert len(report) == 2 and report["params_abstract_policy"].notna().all()

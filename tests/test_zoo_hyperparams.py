@@ -207,7 +207,8 @@ def test_paper_hyperparameters():
     for env_id in EXPECTED_IDS["hpg_sac"]:
         entry = load_yaml("hpg_sac")[env_id]
         assert entry["ent_coef"] == "auto_0.01" and entry["ent_coef_learning_rate"] == 0.1
-        assert entry["lifting_coef"] == 100 and entry["lifting_samples"] == 100 and entry["target_entropy"] == "auto"
+        assert entry["abstract_policy"] == "pushforward" and entry["target_entropy"] == "auto"
+        assert "lifting_coef" not in entry and "lifting_samples" not in entry  # no lifting loss with pushforward
         assert entry["policy_delay"] == 2 and entry["target_update_interval"] == 2
     for algo in ("hpg_td3", "td3", "drqv2"):
         for env_id in EXPECTED_IDS[algo]:
@@ -329,24 +330,29 @@ def test_search_spaces(algo, n_actions):
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     expected = {"learning_rate", "lax_loss_coef", "transition_loss_coef", "reward_loss_coef", "policy_kwargs"}
     if algo == "hpg_sac":
-        expected |= {"lifting_coef", "ent_coef_learning_rate"}
+        expected |= {"abstract_policy", "ent_coef_learning_rate"}
         action_dims = sorted({1, math.ceil(n_actions / 2), n_actions})
     else:
         action_dims = sorted({n_actions, 2 * n_actions, 50})
+    abstract_policies = set()
     for _ in range(20):
         trial = study.ask()
         hyperparams = sampler[algo](trial, n_actions, 1, {})
-        assert set(hyperparams) == expected
+        abstract_policies.add(hyperparams.get("abstract_policy"))
+        separate = hyperparams.get("abstract_policy") == "separate"
+        assert set(hyperparams) == expected | ({"lifting_coef"} if separate else set())
         assert 1e-5 <= hyperparams["learning_rate"] <= 1e-3
         for key in ("lax_loss_coef", "transition_loss_coef", "reward_loss_coef"):
             assert 1e-2 <= hyperparams[key] <= 10
         assert hyperparams["policy_kwargs"]["abstract_state_dim"] in hyperparams_opt.ABSTRACT_STATE_DIMS
         assert hyperparams["policy_kwargs"]["abstract_action_dim"] in action_dims
         if algo == "hpg_sac":
-            assert 1 <= hyperparams["lifting_coef"] <= 1000
+            assert hyperparams["abstract_policy"] in ("pushforward", "separate")
+            assert not separate or 1 <= hyperparams["lifting_coef"] <= 1000
             assert 1e-3 <= hyperparams["ent_coef_learning_rate"] <= 0.3
         assert converter[algo](trial.params) == hyperparams  # what --trial-id re-trains
         study.tell(trial, 0.0)
+    assert abstract_policies == ({"pushforward", "separate"} if algo == "hpg_sac" else {None})
     # the sampled values are valid constructor arguments
     algo_class = {"hpg_td3": HomomorphicTD3, "hpg_sac": HomomorphicSAC}[algo]
     check_hyperparams(algo, {"policy": "MlpPolicy", "n_timesteps": 1, **hyperparams}, "sampled")

@@ -3,7 +3,8 @@
 #
 # HomomorphicSAC only: the MDP homomorphism (f, g) with abstract state dim 50 and abstract action dim |A|
 # (policy_kwargs abstract_action_dim; the stochastic theorem allows fewer: action collapse), the abstract
-# critic and abstract actor (stochastic HPG), the policy-lifting loss (K = 100, weight 100, lift_to: both),
+# critic, the abstract policy as the pushforward of the acting one through g (the package default, chosen by
+# measurement; the paper's separate abstract actor with the lifting loss is one -params away, see below),
 # temperature as the authors' (initial 0.01, lr 0.1, target -|A|), DrQ random shift (+-4 px) on pixels (built in).
 #
 # Entries: the paper's 17 pixel dm-control tasks (DMC-*-pixels-v0), their state versions (DMC-*-v0), the
@@ -43,9 +44,9 @@ _pixels: &pixels
   ent_coef_learning_rate: 0.1  # temperature learning rate (authors)
   target_entropy: auto         # -|A|
   target_update_interval: 2
-  policy_delay: 2              # both actors, lifting loss and temperature every 2 critic updates
-  lifting_coef: 100.0          # policy-lifting weight (authors)
-  lifting_samples: 100         # K
+  policy_delay: 2              # the actor(s) and the temperature every 2 critic updates
+  abstract_policy: pushforward # exact lifting (benchmarks/RESULTS.md); the paper's separate pi_bar + lifting loss:
+                               # -params abstract_policy:"'separate'" lifting_coef:100.0 lifting_samples:100
 
 _walker_pixels: &walker_pixels
   <<: *pixels
@@ -71,9 +72,9 @@ _states: &states
   ent_coef_learning_rate: 0.1  # temperature learning rate (authors)
   target_entropy: auto         # -|A|
   target_update_interval: 2
-  policy_delay: 2              # both actors, lifting loss and temperature every 2 critic updates
-  lifting_coef: 100.0          # policy-lifting weight (authors)
-  lifting_samples: 100         # K
+  policy_delay: 2              # the actor(s) and the temperature every 2 critic updates
+  abstract_policy: pushforward # exact lifting (benchmarks/RESULTS.md); the paper's separate pi_bar + lifting loss:
+                               # -params abstract_policy:"'separate'" lifting_coef:100.0 lifting_samples:100
 
 _walker_states: &walker_states
   <<: *states

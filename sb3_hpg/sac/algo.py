@@ -37,6 +37,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     Q_bar(s_bar, a_bar) on the abstract MDP. How the abstract MDP's policy gradient (the stochastic HPG,
     theorem 3) reaches the acting policy pi_up(a | s) is ``abstract_policy``:
 
+    - ``"pushforward"`` (default, exact lifting): see below.
     - ``"separate"`` (the paper's algorithm 1): a separate abstract policy pi_bar(a_bar | s_bar) is trained by
       an abstract SAC update against Q_bar, and the policy-lifting loss (eq. 27) couples the two policies: it
       matches the mean and SD of g(s, a), a ~ pi_up(. | s), against those of a_bar ~ pi_bar(. | f(s)),
@@ -45,7 +46,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
       the policy that acts; ``lift_to="abstract"`` is the authors' released form (only pi_bar moves; the
       acting policy is then plain SAC plus auxiliary losses). ``hpg_update="hpg_only"`` drops the SAC actor
       loss: the acting policy learns only through lifting.
-    - ``"pushforward"`` (exact lifting): the abstract policy *is* the pushforward of the acting one through g,
+    - ``"pushforward"``: the abstract policy *is* the pushforward of the acting one through g,
       a_bar = g(s, a) with a ~ pi_up(. | s), so pi_up is a lift of it by construction (the condition
       eq. 27's loss only approximates) and there is no pi_bar network, lifting loss or abstract temperature.
       The HPG reaches pi_up by reparameterisation: its loss gains -Q_bar(f(s), g(s, a)), a ~ pi_up (the
@@ -53,6 +54,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
       and the entropy term. The abstract critic's soft target uses a_bar' = g(s', a'), a' ~ pi_up(. | s'),
       with the acting policy's entropy bonus -alpha log pi_up(a' | s'), the same target as the actual critic's
       mapped through h, so that value equivalence Q(s, a) = Q_bar(f(s), g(s, a)) is its fixed point.
+
+    ``"pushforward"`` and the abstract critic's gradient into f and g are the defaults because they measured best
+    (``benchmarks/RESULTS.md``, cartpole swingup and 3D Mountain Car, states): with a separate pi_bar, g's image
+    stays narrow, most of pi_bar's samples fall outside it and the lifting gradient (1-20x the SAC gradient at
+    weight 100) saturates the acting policy.
 
     Entropy: SB3's ``ent_coef`` machinery (``"auto"``: learned temperature alpha with target entropy
     ``target_entropy``, default -|A|) for the acting policy. The abstract actor's entropy term uses
@@ -155,7 +161,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         target_entropy: str | float = "auto",
         abstract_ent_coef: str | float = "shared",
         abstract_target_entropy: str | float = "auto",
-        abstract_policy: str = "separate",
+        abstract_policy: str = "pushforward",
         lift_to: str = "both",
         hpg_update: str = "sum",
         lifting_coef: float = 100.0,

@@ -62,8 +62,8 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         ``dict(state_indices=[...], action_indices=[...])`` (coordinate projections; the paper's "DHPG + true
         (f, g)", e.g. ``dict(state_indices=[0, 2], action_indices=[0])`` for ``MountainCar3D-v0``)
     :param single_critic: The actual critic also serves as the abstract critic (needs equal dimensions)
-    :param abstract_policy: ``"separate"``: a pi_bar network (with target) coupled to pi_up by the lifting loss;
-        ``"pushforward"``: no pi_bar network, the abstract policy is pi_up pushed through g (set by the algorithm)
+    :param abstract_policy: ``"pushforward"``: no pi_bar network, the abstract policy is pi_up pushed through g;
+        ``"separate"``: a pi_bar network (with target) coupled to pi_up by the lifting loss (set by the algorithm)
     """
 
     abstract_actor: Actor | None
@@ -94,7 +94,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         abstract_actor_net_arch: list[int] | None = None,
         single_critic: bool = False,
         true_homomorphism: dict[str, list[int]] | None = None,
-        abstract_policy: str = "separate",
+        abstract_policy: str = "pushforward",
     ):
         check_observation_space(observation_space, "HomomorphicSAC")
         if not isinstance(action_space, spaces.Box):

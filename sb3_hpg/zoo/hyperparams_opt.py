@@ -21,7 +21,8 @@ Search space (both algorithms):
                               stochastic theorem allows action collapse) — policy_kwargs
 ============================  =====================================================================
 
-``hpg_sac`` adds ``lifting_coef`` (log-uniform [1, 1000], the policy-lifting weight; authors: 100) and
+``hpg_sac`` adds ``abstract_policy`` ({``"pushforward"``, ``"separate"``}), with ``"separate"`` the
+``lifting_coef`` (log-uniform [1, 1000], the policy-lifting weight; authors: 100), and
 ``ent_coef_learning_rate`` (log-uniform [1e-3, 0.3], the temperature learning rate; authors: 0.1).
 """
 
@@ -86,8 +87,10 @@ def sample_hpg_td3_params(
 def sample_hpg_sac_params(
     trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
 ) -> dict[str, Any]:
-    """Sampler of ``hpg_sac``: the ``hpg_td3`` space + lifting weight + temperature learning rate."""
+    """Sampler of ``hpg_sac``: the ``hpg_td3`` space + abstract policy (+ lifting weight) + temperature lr."""
     params = _sample_common(trial, sac_abstract_action_dims(n_actions))
-    params["lifting_coef"] = trial.suggest_float("lifting_coef", 1.0, 1000.0, log=True)
+    params["abstract_policy"] = trial.suggest_categorical("abstract_policy", ["pushforward", "separate"])
+    if params["abstract_policy"] == "separate":  # the lifting loss exists only with a separate pi_bar
+        params["lifting_coef"] = trial.suggest_float("lifting_coef", 1.0, 1000.0, log=True)
     params["ent_coef_learning_rate"] = trial.suggest_float("ent_coef_learning_rate", 1e-3, 0.3, log=True)
     return convert_hpg_sac_params(params)

@@ -1,0 +1,38 @@
+"""The defaults chosen by measurement are what README.md's table says they are."""
+
+import ast
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+
+from sb3_hpg import HomomorphicSAC, HomomorphicTD3
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+ROW = re.compile(r"^\| `(HomomorphicTD3|HomomorphicSAC)` \| `(\w+)` \| `([^`]+)` \|")
+
+
+def readme_defaults() -> list[tuple[str, str, object]]:
+    section = README.read_text().split("### Defaults chosen by measurement", 1)[1].split("\n## ", 1)[0]
+    rows = [ROW.match(line) for line in section.splitlines()]
+    return [(m[1], m[2], ast.literal_eval(m[3])) for m in rows if m]
+
+
+def test_readme_has_the_defaults_table() -> None:
+    names = {(algo, name) for algo, name, _ in readme_defaults()}
+    assert {
+        ("HomomorphicSAC", "abstract_policy"),
+        ("HomomorphicSAC", "detach_abstract_critic_inputs"),
+        ("HomomorphicTD3", "detach_abstract_critic_inputs"),
+        ("HomomorphicSAC", "action_spread_coef"),
+        ("HomomorphicTD3", "action_spread_coef"),
+    } <= names
+
+
+@pytest.mark.parametrize("algo, name, value", readme_defaults())
+def test_default_matches_readme(algo: str, name: str, value: object) -> None:
+    cls = {"HomomorphicTD3": HomomorphicTD3, "HomomorphicSAC": HomomorphicSAC}[algo]
+    assert inspect.signature(cls.__init__).parameters[name].default == value
+    model = cls("MlpPolicy", "Pendulum-v1", buffer_size=10)
+    assert getattr(model, name) == value
