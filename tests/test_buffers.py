@@ -42,6 +42,11 @@ class Streams:
         self.records = [[] for _ in range(n_envs)]
         self.obs = np.stack([self._reset_obs() for _ in range(n_envs)])
 
+    @property
+    def layout(self):
+        """The frame-stack kwargs of the buffer (the layout the env would declare)."""
+        return dict(frame_stack=self.k) if self.pixels else {}
+
     def _frame(self):
         return self.rng.integers(0, 256, size=self.frame_shape, dtype=np.uint8)
 
@@ -166,6 +171,7 @@ def test_matches_reference(pixels, n_envs, n_steps, storage, small_chunks):
         gamma=GAMMA,
         frame_capacity=3 * per_env,  # no early drop by the frame store here
         storage=storage,
+        **streams.layout,
     )
     assert buffer.frame_stack == (3 if pixels else 1)
     assert (buffer._frames is None) == (storage == "chunks")
@@ -215,7 +221,7 @@ def test_short_episodes_drop_oldest_transitions(small_chunks):
     """When the frame store fills before the transition ring, the oldest transitions become invalid, never wrong."""
     streams = Streams(2, pixels=True, p_end=0.4, seed=3)
     buffer = NStepFrameStackReplayBuffer(
-        100, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA
+        100, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA, frame_stack=3
     )
     assert buffer.frame_capacity == 50 + 2 + 3 + 1
     with pytest.warns(UserWarning, match="frame_capacity"):
@@ -232,6 +238,7 @@ def test_short_episodes_drop_oldest_transitions(small_chunks):
 def make_buffer(n_steps=3, pixels=True, n_envs=1, buffer_size=50, **kwargs):
     streams = Streams(n_envs, pixels=pixels)
     kwargs.setdefault("gamma", GAMMA)
+    kwargs = {**streams.layout, **kwargs}
     buffer = NStepFrameStackReplayBuffer(
         buffer_size, streams.observation_space, streams.action_space, "cpu", n_envs=n_envs, n_steps=n_steps, **kwargs
     )
@@ -363,7 +370,15 @@ def assert_same_samples(a, b):
 def test_pickle_round_trip(storage, small_chunks):
     streams = Streams(2, pixels=True, seed=11)
     buffer = NStepFrameStackReplayBuffer(
-        80, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA, storage=storage
+        80,
+        streams.observation_space,
+        streams.action_space,
+        "cpu",
+        n_envs=2,
+        n_steps=3,
+        gamma=GAMMA,
+        storage=storage,
+        frame_stack=3,
     )
     for _ in range(100):
         streams.step(buffer)
@@ -422,7 +437,7 @@ def test_sb3_collection_flow_with_pixels():
         buffer_size=400,
         learning_starts=1000,
         replay_buffer_class=NStepFrameStackReplayBuffer,
-        replay_buffer_kwargs=dict(n_steps=3, gamma=0.99, frame_capacity=400),
+        replay_buffer_kwargs=dict(n_steps=3, gamma=0.99, frame_capacity=400, frame_stack=3),
         seed=0,
         device="cpu",
     )
@@ -490,14 +505,18 @@ def test_bad_inputs():
         NStepFrameStackReplayBuffer(10, box, act, n_envs=2, n_steps=6)
     with pytest.raises(NotImplementedError, match="Dict observation spaces"):
         NStepFrameStackReplayBuffer(10, spaces.Dict({"a": box}), act)
-    with pytest.raises(ValueError, match="optimize_memory_usage"):
-        NStepFrameStackReplayBuffer(10, box, act, optimize_memory_usage=True, handle_timeout_termination=False)
     with pytest.raises(ValueError, match="not a stack of frame_stack=2"):
         NStepFrameStackReplayBuffer(10, box, act, frame_stack=2)
     with pytest.raises(ValueError, match="not a stack"):
         NStepFrameStackReplayBuffer(10, box, act, frame_stack=3, frame_channels=2)
 
-    buffer = NStepFrameStackReplayBuffer(10, box, act, device="cpu", n_steps=2)
+    for bad in (0, -1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="frame_stack must be an int >= 1"):
+            NStepFrameStackReplayBuffer(10, box, act, frame_stack=bad)
+    with pytest.raises(ValueError, match="frame_channels must be an int >= 1"):
+        NStepFrameStackReplayBuffer(10, box, act, frame_channels=0)
+
+    buffer = NStepFrameStackReplayBuffer(10, box, act, device="cpu", n_steps=2, frame_stack=3)
     obs = np.zeros((1, 9, 12, 12), np.uint8)
     args = (np.zeros((1, 2), np.float32), np.zeros(1), np.zeros(1, bool), [{}])
     with pytest.raises(ValueError, match="shape"):
@@ -509,7 +528,9 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="Frame stacks do not chain"):
         buffer.add(obs, broken, *args)
     assert buffer.size() == 0  # nothing was stored by the failed calls
-    NStepFrameStackReplayBuffer(10, box, act, device="cpu", check_frame_stack=False).add(obs, broken, *args)
+    NStepFrameStackReplayBuffer(10, box, act, device="cpu", frame_stack=3, check_frame_stack=False).add(
+        obs, broken, *args
+    )
     with pytest.raises(ValueError, match="empty"):
         buffer.sample(4)
     buffer.add(obs, obs, *args)
@@ -522,19 +543,23 @@ def test_bad_inputs():
     buffer.add(np.zeros((1, 3), np.float64), np.zeros((1, 3), np.float64), *args)  # float64 is cast to float32
 
 
-def test_frame_inference():
+@pytest.mark.filterwarnings("ignore:.*nothing says how")
+def test_frame_layout_is_given_never_guessed():
     act = spaces.Box(-1, 1, (2,), np.float32)
 
     def frames(shape, dtype=np.uint8, **kwargs):
         b = NStepFrameStackReplayBuffer(10, spaces.Box(0, 255, shape, dtype), act, **kwargs)
         return b.frame_stack, b.frame_channels
 
-    assert frames((9, 84, 84)) == (3, 3)
-    assert frames((3, 84, 84)) == (1, 3)
-    assert frames((4, 84, 84)) == (4, 1)  # grayscale stack (Atari)
+    # without a layout, every observation is one frame, whatever its channel count
+    for shape in [(9, 84, 84), (3, 84, 84), (4, 84, 84), (2, 40, 40), (10, 41, 40), (84, 84, 9)]:
+        assert frames(shape) == (1, shape[0])
+    assert frames((9, 84, 84), frame_stack=3) == (3, 3)
+    assert frames((4, 84, 84), frame_stack=4) == (4, 1)  # grayscale stack (Atari)
+    assert frames((9, 84, 84), frame_channels=3) == (3, 3)
     assert frames((9, 84, 84), frame_channels=9) == (1, 9)
     assert frames((12, 84, 84), frame_stack=3) == (3, 4)
-    assert frames((84, 84, 9)) == (1, 84)  # channel-last: whole observations
+    assert frames((9, 84, 84), frame_stack=3, frame_channels=3) == (3, 3)
     assert frames((9, 84, 84), dtype=np.float32) == (1, 9)  # not an image
     assert frames((6,), dtype=np.float32) == (1, 6)
 
@@ -544,7 +569,7 @@ def test_memory_estimate_matches_allocation(small_chunks):
     streams = Streams(2, pixels=True, seed=2)
     for storage in ("contiguous", "chunks"):
         buffer = NStepFrameStackReplayBuffer(
-            60, streams.observation_space, streams.action_space, "cpu", n_envs=2, storage=storage
+            60, streams.observation_space, streams.action_space, "cpu", n_envs=2, storage=storage, frame_stack=3
         )
         frames = 2 * buffer.frame_capacity * buffer.frame_nbytes
         small = sum(a.nbytes for a in (buffer.actions, buffer.rewards, buffer.dones, buffer.timeouts, buffer.frame_pos))
@@ -565,7 +590,9 @@ def test_default_size_is_lazy():
     space = spaces.Box(0, 255, (9, 84, 84), np.uint8)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the estimate may exceed this machine's memory
-        buffer = NStepFrameStackReplayBuffer(1_000_000, space, spaces.Box(-1, 1, (6,), np.float32), "cpu", n_steps=3)
+        buffer = NStepFrameStackReplayBuffer(
+            1_000_000, space, spaces.Box(-1, 1, (6,), np.float32), "cpu", n_steps=3, frame_stack=3
+        )
     per_transition = buffer.nbytes_estimate / 1e6
     assert 3 * 84 * 84 < per_transition < 1.05 * 3 * 84 * 84 + 100  # one frame, the margin, small fields
     assert per_transition < 2 * 9 * 84 * 84 / 5
@@ -591,7 +618,7 @@ def test_memory_warning_and_error(monkeypatch):
         NStepFrameStackReplayBuffer(10**5, spaces.Box(0, 255, (9, 84, 84), np.uint8), act, device="cpu")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        NStepFrameStackReplayBuffer(100, space, act, device="cpu")  # fits: no warning
+        NStepFrameStackReplayBuffer(100, space, act, device="cpu", frame_stack=3)  # fits: no warning
 
 
 @pytest.mark.parametrize("storage", ["contiguous", "chunks"])
@@ -599,7 +626,14 @@ def test_sampled_batches_are_never_overwritten(storage):
     """Output arrays are recycled only once nothing refers to them: a batch (or a view of it) that is kept stays intact."""
     streams = Streams(1, pixels=True, seed=4)
     buffer = NStepFrameStackReplayBuffer(
-        50, streams.observation_space, streams.action_space, "cpu", n_steps=3, storage=storage, frame_capacity=150
+        50,
+        streams.observation_space,
+        streams.action_space,
+        "cpu",
+        n_steps=3,
+        storage=storage,
+        frame_capacity=150,
+        frame_stack=3,
     )
     for _ in range(50):
         streams.step(buffer)
@@ -665,10 +699,157 @@ def test_storage_fallback_when_no_reservation(monkeypatch):
 
     monkeypatch.setattr(buffers_module.mmap, "mmap", failing_mmap)
     streams = Streams(1, pixels=True, seed=9)
-    buffer = NStepFrameStackReplayBuffer(30, streams.observation_space, streams.action_space, "cpu", n_steps=2)
+    buffer = NStepFrameStackReplayBuffer(
+        30, streams.observation_space, streams.action_space, "cpu", n_steps=2, frame_stack=3
+    )
     assert buffer._frames is None and buffer._segments is not None
     for _ in range(20):
         streams.step(buffer)
     check_against_reference(buffer, streams)
     with pytest.raises(MemoryError, match=r"buffer_size=30.*smaller buffer_size"):
-        NStepFrameStackReplayBuffer(30, streams.observation_space, streams.action_space, "cpu", storage="contiguous")
+        NStepFrameStackReplayBuffer(
+            30, streams.observation_space, streams.action_space, "cpu", storage="contiguous", frame_stack=3
+        )
+
+
+# ---------------------------------------------------------------------------------------------- frame layout
+
+
+@pytest.mark.filterwarnings("ignore:.*nothing says how")
+@pytest.mark.parametrize("channels", [2, 4, 10])
+def test_unstacked_images_of_any_channel_count(channels):
+    """Images that are not frame stacks (every observation new, as SB3's FakeImageEnv) are stored and sampled
+    exactly, whatever their channel count (a channel-count guess used to fail on the first add)."""
+    streams = Streams(2, pixels=True, k=1, frame_shape=(channels, 9, 8), seed=channels)
+    buffer = NStepFrameStackReplayBuffer(
+        60, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA
+    )
+    assert (buffer.frame_stack, buffer.frame_channels) == (1, channels)
+    for _ in range(45):
+        streams.step(buffer)
+    check_against_reference(buffer, streams)
+
+
+@pytest.mark.filterwarnings("ignore:.*nothing says how")
+def test_stacks_stored_whole_without_a_layout_match_reference():
+    """A frame stack stored without its layout: each observation whole, the same samples (only more memory)."""
+    streams = Streams(2, pixels=True, seed=21)
+    kwargs = dict(n_envs=2, n_steps=3, gamma=GAMMA, frame_capacity=120)  # no early drop in either
+    whole = NStepFrameStackReplayBuffer(60, streams.observation_space, streams.action_space, "cpu", **kwargs)
+    stacked = NStepFrameStackReplayBuffer(
+        60, streams.observation_space, streams.action_space, "cpu", frame_stack=3, **kwargs
+    )
+    for _ in range(45):
+        args = streams.step(whole)
+        stacked.add(*copy.deepcopy(args))
+    check_against_reference(whole, streams)
+    assert_same_samples(whole, stacked)
+    assert whole.frame_nbytes == 3 * stacked.frame_nbytes
+
+
+def test_unknown_image_layout_is_said_once(monkeypatch):
+    monkeypatch.setattr(buffers_module, "_warned_unknown_layout", False)
+    act = spaces.Box(-1, 1, (2,), np.float32)
+    box = spaces.Box(0, 255, (9, 12, 12), np.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        NStepFrameStackReplayBuffer(10, box, act, frame_stack=3)  # given: nothing to say
+        NStepFrameStackReplayBuffer(10, box, act, frame_stack=1)
+        NStepFrameStackReplayBuffer(10, spaces.Box(0, 255, (1, 12, 12), np.uint8), act)  # one channel: one frame
+        NStepFrameStackReplayBuffer(10, spaces.Box(-1, 1, (9,), np.float32), act)  # not an image
+    with pytest.warns(UserWarning, match=r"\(9, 12, 12\).*stored whole.*frame_stack=k"):
+        NStepFrameStackReplayBuffer(10, box, act)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        NStepFrameStackReplayBuffer(10, spaces.Box(0, 255, (4, 12, 12), np.uint8), act)  # said once per process
+
+
+class StackedStateEnv(gym.Env):
+    """Random 3-d states; ``metadata`` as given."""
+
+    observation_space = spaces.Box(-1, 1, (6,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, metadata=None, shape=(6,)):
+        self.metadata = metadata or {}
+        self.observation_space = spaces.Box(-1, 1, shape, np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}
+
+
+def test_env_frame_layout():
+    from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
+
+    from sb3_hpg.common.buffers import FRAME_STACK_METADATA_KEY, env_frame_layout
+
+    def layout(venv):
+        return env_frame_layout(venv, venv.observation_space)
+
+    def box_env(shape, metadata=None):
+        def make():
+            env = StackedStateEnv(metadata, shape)
+            env.observation_space = spaces.Box(0, 255, shape, np.uint8)
+            return env
+
+        return make
+
+    # SB3's VecFrameStack: channel-last images then VecTransposeImage (SB3's automatic wrap), channel-first
+    # images, state vectors
+    venv = VecTransposeImage(VecFrameStack(DummyVecEnv([box_env((20, 24, 3))]), 4))
+    assert venv.observation_space.shape == (12, 20, 24)
+    assert layout(venv) == {"frame_stack": 4, "frame_channels": 3}
+    venv = VecFrameStack(DummyVecEnv([box_env((3, 12, 12))]), 2, channels_order="first")
+    assert layout(venv) == {"frame_stack": 2, "frame_channels": 3}
+    assert layout(VecFrameStack(DummyVecEnv([lambda: StackedStateEnv()]), 3)) == {"frame_stack": 3, "frame_channels": 6}
+    # channel-last stack without the transposition (frames along the last axis): not usable, None
+    assert layout(VecFrameStack(DummyVecEnv([box_env((20, 24, 3))]), 4)) is None
+    assert layout(VecFrameStack(DummyVecEnv([lambda: StackedStateEnv(shape=(2, 3))]), 4)) is None
+    # the outermost stacking wins over what the inner env declares
+    declared = {FRAME_STACK_METADATA_KEY: {"num_frames": 2, "frame_channels": 3}}
+    venv = VecFrameStack(DummyVecEnv([box_env((6, 12, 12), declared)]), 2, channels_order="first")
+    assert layout(venv) == {"frame_stack": 2, "frame_channels": 6}
+    # gymnasium's FrameStackObservation: frames along a new leading axis
+    venv = DummyVecEnv([lambda: gym.wrappers.FrameStackObservation(gym.make("Pendulum-v1"), 5)] * 2)
+    assert layout(venv) == {"frame_stack": 5, "frame_channels": 1}
+    # env.metadata (hpg_envs' pixel envs), also through VecNormalize; must fit the observation shape
+    assert layout(VecNormalize(DummyVecEnv([box_env((6, 12, 12), declared)] * 2))) == {
+        "frame_stack": 2,
+        "frame_channels": 3,
+    }
+    assert layout(DummyVecEnv([box_env((9, 12, 12), declared)])) is None  # changed by a wrapper: not trusted
+    assert layout(DummyVecEnv([box_env((9, 12, 12))])) is None  # nothing declared
+    assert env_frame_layout(None, spaces.Box(0, 255, (9, 12, 12), np.uint8)) is None
+    with pytest.raises(ValueError, match=r"metadata\['frame_stack'\] must be a dict"):
+        layout(DummyVecEnv([box_env((6, 12, 12), {FRAME_STACK_METADATA_KEY: 2})]))
+    # the user's choice wins
+    venv = DummyVecEnv([box_env((6, 12, 12), declared)])
+    assert NStepFrameStackReplayBuffer.with_env_frame_layout({}, venv, venv.observation_space) == {
+        "frame_stack": 2,
+        "frame_channels": 3,
+    }
+    user = {"frame_stack": 1}
+    assert NStepFrameStackReplayBuffer.with_env_frame_layout(user, venv, venv.observation_space) == user
+
+
+def test_sb3_cut_of_the_last_trajectory_is_a_truncation():
+    """SB3's ``_setup_learn`` (optimize_memory_usage=True, learn() again) writes ``dones[pos - 1] = True`` before it
+    resets the env: stored as a truncation (bootstrap), and the next obs starts an episode, without a warning."""
+    buffer, streams = make_buffer(n_steps=3, optimize_memory_usage=True)
+    assert buffer.optimize_memory_usage
+    ep = add_episode(buffer, streams, 3, None)
+    buffer.dones[(buffer.pos - 1) % buffer.buffer_size] = True  # what SB3 does
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ep2 = add_episode(buffer, streams, 3, None)
+    s = buffer._get_samples(np.array([0, 2, 3]), env_indices=np.zeros(3, int))
+    np.testing.assert_array_equal(s.next_observations[0].numpy(), ep[2][1])  # cut at the end of the trajectory
+    np.testing.assert_array_equal(s.next_observations[1].numpy(), ep[2][1])
+    assert np.all(s.dones.numpy() == 0)  # a truncation: bootstrap
+    np.testing.assert_allclose(s.discounts.numpy().ravel(), [GAMMA**3, GAMMA, GAMMA**3], rtol=1e-6)
+    np.testing.assert_array_equal(s.observations[2].numpy(), ep2[0][0])  # the new episode's frames
+    np.testing.assert_array_equal(s.next_observations[2].numpy(), ep2[2][1])

@@ -8,8 +8,8 @@ from gymnasium import spaces
 class PointImageEnv(gym.Env):
     """
     A dot on a small channel-first RGB image, moved by a 2-d action; reward is minus its distance to the
-    centre. Frame-stacked like the pixel tasks (the newest frame last), so the replay buffer's frame
-    de-duplication is exercised.
+    centre. Frame-stacked like the pixel tasks (the newest frame last), and declared in ``metadata`` as hpg_envs'
+    pixel envs do, so the replay buffer's frame de-duplication is exercised.
 
     :param size: image height and width
     :param frame_stack: number of stacked frames
@@ -31,6 +31,7 @@ class PointImageEnv(gym.Env):
         self.observation_space = spaces.Box(0, 255, (3 * frame_stack, size, size), np.uint8)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.render_mode = "rgb_array"
+        self.metadata = {**type(self).metadata, "frame_stack": {"num_frames": frame_stack, "frame_channels": 3}}
 
     def _frame(self) -> np.ndarray:
         frame = np.zeros((3, self.size, self.size), np.uint8)

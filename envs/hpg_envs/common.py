@@ -1,4 +1,5 @@
-"""Pieces shared by the hpg_envs environments: action checks, frame stacking and MuJoCo rendering set-up.
+"""Pieces shared by the hpg_envs environments: action and seed checks, frame stacking, the time-limit hand-over
+from ``gymnasium.make`` and MuJoCo rendering set-up.
 
 Nothing here imports dm_control at module import time; :func:`import_dm_control_suite` and
 :func:`make_camera` do so lazily and turn a missing OpenGL backend into an error that names the fix.
@@ -10,8 +11,10 @@ import os
 from types import ModuleType
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 #: Rendering-quality presets accepted by every MuJoCo-rendered env (``render_quality`` kwarg).
 #: ``"standard"``: the model's own look (its shadow map, 4x multisampling);
@@ -152,9 +155,16 @@ def validate_action(action: Any, action_space: spaces.Box) -> np.ndarray:
     :param action: the agent's action (array-like)
     :param action_space: the env's ``Box`` action space
     :return: the action as float64, clipped to ``[low, high]``
-    :raises ValueError: wrong shape, or NaN/inf entries
+    :raises ValueError: not real numbers (complex, bool, object, strings), wrong shape, or NaN/inf entries
     """
-    array = np.asarray(action, dtype=np.float64)
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "iuf":
+        what = "complex" if raw.dtype.kind == "c" else f"of dtype {raw.dtype}"
+        raise ValueError(
+            f"actions must be real numbers (an int or float array of shape {action_space.shape}), got an action "
+            f"{what}: {raw!r}"
+        )
+    array = raw.astype(np.float64)
     if array.shape != action_space.shape:
         raise ValueError(f"expected an action of shape {action_space.shape}, got an array of shape {array.shape}")
     if not np.all(np.isfinite(array)):
@@ -231,4 +241,85 @@ def pixel_observation_space(frame_stack: int, height: int, width: int) -> spaces
     :param height: frame height
     :param width: frame width
     """
+    check_frame_stack(frame_stack)
+    validate_image_size(height, width)
     return spaces.Box(low=0, high=255, shape=(3 * frame_stack, height, width), dtype=np.uint8)
+
+
+#: Key of ``env.metadata`` under which the pixel envs declare their frame stack,
+#: ``{"num_frames": k, "frame_channels": 3}``: the observation is ``k`` RGB frames along axis 0, oldest first.
+#: sb3_hpg's replay buffer reads it (through ``HomomorphicTD3`` / ``HomomorphicSAC``) to store each frame once.
+FRAME_STACK_METADATA_KEY = "frame_stack"
+
+
+def frame_stack_metadata(frame_stack: int) -> dict[str, dict[str, int]]:
+    """The ``metadata`` entry of a pixel env whose observations stack ``frame_stack`` RGB frames.
+
+    :param frame_stack: number of stacked frames
+    """
+    check_frame_stack(frame_stack)
+    return {FRAME_STACK_METADATA_KEY: {"num_frames": int(frame_stack), "frame_channels": 3}}
+
+
+def check_seed(seed: int | None) -> None:
+    """Raise gymnasium's error for a seed that ``reset(seed=...)`` refuses (``None`` or an int >= 0 pass).
+
+    Every env calls it before it changes anything, so a refused seed leaves the env as it was.
+
+    :param seed: the seed
+    """
+    seeding.np_random(seed)  # validates; the generator is thrown away
+
+
+def dm_control_seed(seed: int) -> int | list[int]:
+    """A seed of ``np.random.RandomState`` (what dm_control tasks draw from) for any seed gymnasium accepts.
+
+    ``RandomState`` takes ints below ``2**32`` only: those are passed as they are (so ``reset(seed=s)`` gives the
+    episodes of ``suite.load(..., task_kwargs={"random": s})``), larger seeds as their 32-bit words.
+
+    :param seed: an int >= 0
+    """
+    if seed < 2**32:
+        return int(seed)
+    words = []
+    while seed:
+        words.append(seed & 0xFFFFFFFF)
+        seed >>= 32
+    return words
+
+
+def check_episode_steps(max_episode_steps: Any) -> int:
+    """Raise ``ValueError`` unless ``max_episode_steps`` is an int >= 1; return it as an int.
+
+    :param max_episode_steps: agent steps per episode
+    """
+    if (
+        isinstance(max_episode_steps, bool)
+        or not isinstance(max_episode_steps, (int, np.integer))
+        or max_episode_steps < 1
+    ):
+        raise ValueError(f"max_episode_steps must be an int >= 1, got {max_episode_steps!r}")
+    return int(max_episode_steps)
+
+
+class SyncTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Hand the ``TimeLimit`` of ``gymnasium.make(id, max_episode_steps=n)`` to the env.
+
+    Registered as an additional wrapper of every hpg_envs id, so ``gymnasium.make`` applies it right after its
+    own ``TimeLimit``: the env then truncates itself at the same step (``env.unwrapped.max_episode_steps == n``)
+    and, as after its own time limit, refuses ``step()`` until ``reset()``. Without a ``TimeLimit`` it does
+    nothing. The env's ``limit_episode_steps(n)`` decides what ``n`` may be (3D Mountain Car: any; dm_control and
+    Rotate Suite: at most their own limit, which other kwargs lengthen).
+
+    :param env: the env, wrapped by ``gymnasium.make``
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        inner: Any = env
+        while isinstance(inner, gym.Wrapper):
+            if isinstance(inner, gym.wrappers.TimeLimit):
+                env.unwrapped.limit_episode_steps(inner._max_episode_steps)  # type: ignore[attr-defined]
+                break
+            inner = inner.env

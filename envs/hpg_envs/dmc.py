@@ -12,7 +12,12 @@ from gymnasium import spaces
 from hpg_envs.common import (
     FrameStack,
     check_action_repeat,
+    check_episode_steps,
+    check_frame_stack,
+    check_seed,
     configure_rendering,
+    dm_control_seed,
+    frame_stack_metadata,
     import_dm_control_suite,
     make_camera,
     pixel_observation_space,
@@ -69,9 +74,15 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
     - The dm_control time limit gives ``truncated=True, terminated=False``; an earlier end with
       ``discount == 0`` is a termination. The limit is ``ceil(step_limit / action_repeat)`` agent steps
       (``max_episode_steps``; 500 for every suite task at the default action repeat 2, none for ``lqr``).
+      The dm_control time limit (seconds) is the task kwarg ``time_limit`` (``task_kwargs={"time_limit": 10}``;
+      ``environment_kwargs={"time_limit": 10}`` is accepted as well and passed on as that task kwarg).
+      ``gymnasium.make(id, max_episode_steps=n)`` shortens the episodes to ``n`` agent steps (at most the
+      dm_control limit; see :meth:`limit_episode_steps`).
     - ``reset(seed=s)`` gives the episodes of ``suite.load(..., task_kwargs={"random": s})``: it reseeds the
       task's ``RandomState`` in place (lqr, whose model depends on the seed, is reloaded); ``reset()``
       continues the current random stream. Before the first seeded reset the task is seeded from OS entropy.
+      Every seed gymnasium accepts (an int >= 0) works (seeds >= 2**32, which ``RandomState`` does not take,
+      are passed as their 32-bit words); a refused seed raises before anything changes.
     - ``info["internal_state"]``: the physics state (``physics.get_state()``: qpos, qvel, act).
 
     :param domain: dm_control domain, e.g. ``"cartpole"``
@@ -86,7 +97,8 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         ``"fastest"`` (no shadows, no multisampling); see ``envs/README.md`` for frames/s
     :param render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns an ``(height, width, 3)`` frame)
     :param task_kwargs: extra ``task_kwargs`` for ``suite.load`` (``"random"`` is set by ``reset(seed=...)``)
-    :param environment_kwargs: ``environment_kwargs`` for ``suite.load`` (e.g. ``{"time_limit": 10}``)
+    :param environment_kwargs: ``environment_kwargs`` for ``suite.load`` (e.g. ``{"n_sub_steps": 2}``); its
+        ``"time_limit"`` (seconds) is moved to ``task_kwargs``, where dm_control takes it
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -112,8 +124,15 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         validate_render_quality(render_quality)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        check_frame_stack(frame_stack)
         if task_kwargs is not None and "random" in task_kwargs:
             raise ValueError("task_kwargs must not contain 'random': seed the env with reset(seed=...)")
+        task_kwargs, environment_kwargs = _move_time_limit(task_kwargs, environment_kwargs)
+        time_limit = (task_kwargs or {}).get("time_limit", 1.0)
+        if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float, np.integer, np.floating)):
+            raise ValueError(f"time_limit must be a number of seconds > 0 (inf: no limit), got {time_limit!r}")
+        if not time_limit > 0:
+            raise ValueError(f"time_limit must be a number of seconds > 0 (inf: no limit), got {time_limit!r}")
         self.domain = domain
         self.task = task
         self.pixels = bool(pixels)
@@ -149,11 +168,16 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
 
         control_timestep = float(self._dm_env.control_timestep())
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / (control_timestep * self.action_repeat))}
+        if self.pixels:
+            self.metadata.update(frame_stack_metadata(frame_stack))
         step_limit = float(getattr(self._dm_env, "_step_limit", math.inf))
-        #: Agent steps before truncation (``None``: dm_control sets no time limit).
-        self.max_episode_steps: int | None = (
+        #: Agent steps of the dm_control time limit (``None``: none).
+        self._dm_episode_steps: int | None = (
             None if math.isinf(step_limit) else math.ceil(step_limit / self.action_repeat)
         )
+        #: Agent steps before truncation (``None``: no limit).
+        self.max_episode_steps: int | None = self._dm_episode_steps
+        self._steps = 0
         self._episode_over = True
         self._has_frame = False
         self._closed = False
@@ -164,16 +188,18 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         Some tasks draw their model from that seed (lqr's stiffness and damping), so reseeding means reloading.
         """
         suite = import_dm_control_suite()
-        if self._dm_env is not None:
-            self._camera = None
-            self._dm_env.physics.free()
-        self._dm_env = suite.load(
+        # The new env is built before the old one is freed: a failure leaves the env as it was
+        dm_env = suite.load(
             self.domain,
             self.task,
             task_kwargs={**self._task_kwargs, "random": random},
             environment_kwargs=self._environment_kwargs,
         )
-        configure_rendering(self._dm_env.physics.model, self.render_quality, self.height, self.width)
+        configure_rendering(dm_env.physics.model, self.render_quality, self.height, self.width)
+        if self._dm_env is not None:
+            self._camera = None
+            self._dm_env.physics.free()
+        self._dm_env = dm_env
 
     @property
     def dm_env(self) -> Any:
@@ -199,6 +225,22 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
     def _info(self) -> dict[str, Any]:
         return {"internal_state": self.physics.get_state()}
 
+    def limit_episode_steps(self, max_episode_steps: int) -> None:
+        """Truncate episodes after ``max_episode_steps`` agent steps (``gymnasium.make(id, max_episode_steps=n)``
+        calls it through :class:`~hpg_envs.common.SyncTimeLimit`). Applies from the next step on.
+
+        :param max_episode_steps: agent steps, at most the dm_control time limit's
+        :raises ValueError: not an int >= 1, or longer than the dm_control time limit
+        """
+        steps = check_episode_steps(max_episode_steps)
+        if self._dm_episode_steps is not None and steps > self._dm_episode_steps:
+            raise ValueError(
+                f"max_episode_steps={steps} is longer than the episodes of dm_control's time limit "
+                f"({self._dm_episode_steps} agent steps at action_repeat={self.action_repeat}); lengthen that "
+                "limit with task_kwargs={'time_limit': seconds}"
+            )
+        self.max_episode_steps = steps
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode.
 
@@ -208,13 +250,15 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if self._closed:
             raise RuntimeError("the env is closed")
-        super().reset(seed=seed)
+        check_seed(seed)  # before anything changes
         if seed is not None:
             if self.domain in RELOAD_ON_SEED_DOMAINS:
-                self._load(random=seed)
+                self._load(random=dm_control_seed(seed))
             else:
-                self._dm_env.task.random.seed(seed)
+                self._dm_env.task.random.seed(dm_control_seed(seed))
+        super().reset(seed=seed)
         time_step = self._dm_env.reset()
+        self._steps = 0
         self._episode_over = False
         observation = self._observation(time_step, first=True)
         self._has_frame = self.pixels
@@ -237,8 +281,10 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
             reward += float(time_step.reward or 0.0)
             if time_step.last():
                 break
+        self._steps += 1
         terminated = bool(time_step.last() and float(time_step.discount) == 0.0)
-        truncated = bool(time_step.last() and not terminated)
+        out_of_steps = self.max_episode_steps is not None and self._steps >= self.max_episode_steps
+        truncated = bool((time_step.last() or out_of_steps) and not terminated)
         self._episode_over = terminated or truncated
         return self._observation(time_step, first=False), reward, terminated, truncated, self._info()
 
@@ -260,3 +306,23 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
         self._has_frame = False
         self._camera = None
         self._dm_env.physics.free()
+
+
+def _move_time_limit(
+    task_kwargs: dict[str, Any] | None, environment_kwargs: dict[str, Any] | None
+) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """Move ``environment_kwargs["time_limit"]`` to ``task_kwargs`` (dm_control's suite takes it as a task kwarg and
+    would raise ``TypeError`` on it in ``environment_kwargs``).
+
+    :return: the new task_kwargs and environment_kwargs (the given dicts are not modified)
+    """
+    if environment_kwargs is None or "time_limit" not in environment_kwargs:
+        return task_kwargs, environment_kwargs
+    if task_kwargs is not None and "time_limit" in task_kwargs:
+        raise ValueError(
+            "time_limit is given twice, in task_kwargs and in environment_kwargs: give it once "
+            "(dm_control takes it as a task kwarg)"
+        )
+    environment_kwargs = dict(environment_kwargs)
+    time_limit = environment_kwargs.pop("time_limit")
+    return {**(task_kwargs or {}), "time_limit": time_limit}, environment_kwargs

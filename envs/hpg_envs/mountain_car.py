@@ -23,7 +23,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hpg_envs.common import FrameStack, pixel_observation_space, validate_action, validate_image_size
+from hpg_envs.common import (
+    FrameStack,
+    check_episode_steps,
+    check_frame_stack,
+    frame_stack_metadata,
+    pixel_observation_space,
+    validate_action,
+    validate_image_size,
+)
 
 POWER = 0.0015
 GRAVITY = 0.0025
@@ -215,7 +223,9 @@ class MountainCar3DEnv(gym.Env[np.ndarray, np.ndarray]):
       top-down frames, channel-first, oldest first (``pixels=True``; :class:`TopDownRenderer`).
     - Start ``x, y ~ U(-0.6, -0.4)``, zero velocity, from ``self.np_random``.
     - Reward ``-0.1 · ax²`` per step, ``+100`` on reaching the goal (:func:`goal_reached`), which terminates
-      the episode; ``max_episode_steps`` (1000) steps → ``truncated=True``.
+      the episode; ``max_episode_steps`` (1000) steps → ``truncated=True``; ``gymnasium.make(id,
+      max_episode_steps=n)`` sets that limit (:meth:`limit_episode_steps`). ``step()`` after the end of an
+      episode raises ``RuntimeError``; so does ``reset()`` after :meth:`close`.
     - ``info``: ``state`` (float64 copy, also for the pixel variant) and ``is_success``.
     - Ground truth: :meth:`true_homomorphism`, :meth:`translate_y` (also module functions).
 
@@ -245,21 +255,21 @@ class MountainCar3DEnv(gym.Env[np.ndarray, np.ndarray]):
         goal_requires_nonnegative_vy: bool = False,
     ) -> None:
         validate_image_size(height, width)
+        check_frame_stack(frame_stack)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         self.pixels = bool(pixels)
         self.height = int(height)
         self.width = int(width)
         self.render_mode = render_mode
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = check_episode_steps(max_episode_steps)
         self.goal_requires_nonnegative_vy = bool(goal_requires_nonnegative_vy)
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
         self._frames: FrameStack | None = None
         if self.pixels:
             self._frames = FrameStack(frame_stack, self.height, self.width)
             self.observation_space = pixel_observation_space(frame_stack, self.height, self.width)
+            self.metadata = {**type(self).metadata, **frame_stack_metadata(frame_stack)}
         else:
             self.observation_space = spaces.Box(
                 low=np.array([MIN_X, -Y_LIMIT, -MAX_SPEED, -MAX_SPEED], dtype=np.float32),
@@ -270,6 +280,16 @@ class MountainCar3DEnv(gym.Env[np.ndarray, np.ndarray]):
         self._state = np.zeros(4)
         self._steps = 0
         self._episode_over = True
+        self._closed = False
+
+    def limit_episode_steps(self, max_episode_steps: int) -> None:
+        """Set ``max_episode_steps`` (``gymnasium.make(id, max_episode_steps=n)`` calls it through
+        :class:`~hpg_envs.common.SyncTimeLimit`, since ``gymnasium.make`` keeps that kwarg for its own
+        ``TimeLimit``). Applies from the next step on.
+
+        :param max_episode_steps: steps before truncation, an int >= 1
+        """
+        self.max_episode_steps = check_episode_steps(max_episode_steps)
 
     @property
     def state(self) -> np.ndarray:
@@ -305,6 +325,8 @@ class MountainCar3DEnv(gym.Env[np.ndarray, np.ndarray]):
         :param options: unused
         :return: first observation and info
         """
+        if self._closed:
+            raise RuntimeError("the env is closed")
         super().reset(seed=seed)
         x, y = self.np_random.uniform(*START_RANGE, size=2)
         self._state = np.array([x, y, 0.0, 0.0])
@@ -336,6 +358,12 @@ class MountainCar3DEnv(gym.Env[np.ndarray, np.ndarray]):
             gym.logger.warn("render() called without render_mode; make the env with render_mode='rgb_array'")
             return None
         return self.frame()
+
+    def close(self) -> None:
+        """Drop the renderer and end the env (calling it twice is fine; ``reset()`` raises after)."""
+        self._closed = True
+        self._episode_over = True
+        self._renderer = None
 
 
 __all__ = [

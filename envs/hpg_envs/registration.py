@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+from gymnasium.envs.registration import WrapperSpec
 
 #: Every (domain, task) of ``dm_control.suite.ALL_TASKS`` (dm_control 1.0.x), in suite order.
 DMC_TASKS: dict[str, tuple[str, ...]] = {
@@ -67,12 +68,17 @@ MOUNTAIN_CAR_IDS: tuple[str, ...] = ("MountainCar3D-v0", "MountainCar3D-pixels-v
 ALL_IDS: tuple[str, ...] = DMC_STATE_IDS + DMC_PIXEL_IDS + ROTATE_IDS + MOUNTAIN_CAR_IDS
 
 
+#: Applied by ``gymnasium.make`` after its ``TimeLimit``: hands ``max_episode_steps=n`` to the env itself.
+SYNC_TIME_LIMIT = WrapperSpec(name="SyncTimeLimit", entry_point="hpg_envs.common:SyncTimeLimit", kwargs={})
+
+
 def _register(env_id: str, entry_point: str, kwargs: dict[str, Any]) -> None:
     if env_id in gymnasium.registry:  # re-import (e.g. importlib.reload) must not warn or fail
         return
     # No ``max_episode_steps``: every env truncates itself at its own limit, which depends on the
     # ``action_repeat`` kwarg (a registered TimeLimit could not follow a user-chosen action repeat).
-    gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
+    # ``gymnasium.make(id, max_episode_steps=n)`` still works: SyncTimeLimit gives n to the env.
+    gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs, additional_wrappers=(SYNC_TIME_LIMIT,))
 
 
 def register_all() -> None:

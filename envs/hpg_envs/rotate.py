@@ -24,7 +24,10 @@ from gymnasium import spaces
 from hpg_envs.common import (
     FrameStack,
     check_action_repeat,
+    check_episode_steps,
+    check_frame_stack,
     configure_rendering,
+    frame_stack_metadata,
     import_dm_control_suite,
     make_camera,
     pixel_observation_space,
@@ -248,7 +251,8 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
       orientation). One render per agent step; in ``(-1, 0]``, ``~0`` at the goal and at every symmetric
       orientation.
     - Episodes: random (Haar) start orientation, zero velocity; ``2000`` control steps (``1000`` agent steps
-      at ``action_repeat=2``), then ``truncated=True``; never terminated.
+      at ``action_repeat=2``), then ``truncated=True``; never terminated. ``gymnasium.make(id,
+      max_episode_steps=n)`` shortens them to ``n`` agent steps (:meth:`limit_episode_steps`).
     - Levels: ``easy`` fixed shape and colour; ``medium`` shape redrawn each episode
       (:func:`sample_object_size`); ``hard`` shape and colour (RGB ~ U(0.2, 1)) redrawn. Everything random
       comes from ``self.np_random`` (seeded by ``reset(seed=...)``).
@@ -285,12 +289,17 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
         if level not in ROTATE_LEVELS:
             raise ValueError(f"level must be one of {ROTATE_LEVELS}, got {level!r}")
         check_action_repeat(action_repeat)
+        check_frame_stack(frame_stack)
         validate_image_size(height, width)
         validate_render_quality(render_quality)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if episode_control_steps < 1:
-            raise ValueError(f"episode_control_steps must be >= 1, got {episode_control_steps}")
+        if (
+            isinstance(episode_control_steps, bool)
+            or not isinstance(episode_control_steps, (int, np.integer))
+            or episode_control_steps < 1
+        ):
+            raise ValueError(f"episode_control_steps must be an int >= 1, got {episode_control_steps!r}")
         import_dm_control_suite()  # fails early, naming the fix, when no OpenGL backend loads
         from dm_control import mujoco as dm_mujoco
         from dm_control.suite import common as suite_common
@@ -305,7 +314,11 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
         self.episode_control_steps = int(episode_control_steps)
         #: Agent steps per episode.
         self.max_episode_steps = math.ceil(self.episode_control_steps / self.action_repeat)
-        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / (TIMESTEP * self.action_repeat))}
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": round(1.0 / (TIMESTEP * self.action_repeat)),
+            **frame_stack_metadata(frame_stack),
+        }
 
         self._assets = suite_common.ASSETS
         self.object_size: tuple[float, ...] = DEFAULT_SIZES[object_name]
@@ -323,9 +336,27 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
         self._frames = FrameStack(frame_stack, self.height, self.width)
         self._goal_frame = np.zeros((self.height, self.width, 3), dtype=np.uint8)
         self._control_steps = 0
+        self._steps = 0
         self._episode_over = True
         self._has_frame = False
         self._closed = False
+
+    def limit_episode_steps(self, max_episode_steps: int) -> None:
+        """Truncate episodes after ``max_episode_steps`` agent steps (``gymnasium.make(id, max_episode_steps=n)``
+        calls it through :class:`~hpg_envs.common.SyncTimeLimit`). Applies from the next step on.
+
+        :param max_episode_steps: agent steps, at most ``ceil(episode_control_steps / action_repeat)``
+        :raises ValueError: not an int >= 1, or longer than the episodes of ``episode_control_steps``
+        """
+        steps = check_episode_steps(max_episode_steps)
+        own = math.ceil(self.episode_control_steps / self.action_repeat)
+        if steps > own:
+            raise ValueError(
+                f"max_episode_steps={steps} is longer than the episodes of episode_control_steps="
+                f"{self.episode_control_steps} ({own} agent steps at action_repeat={self.action_repeat}); "
+                "lengthen them with the episode_control_steps kwarg"
+            )
+        self.max_episode_steps = steps
 
     # ------------------------------------------------------------------ physics / rendering helpers
     @property
@@ -455,6 +486,7 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
         self.set_orientation(random_quaternion(self.np_random))
         frame = self._render()
         self._control_steps = 0
+        self._steps = 0
         self._episode_over = False
         self._has_frame = True
         return self._frames.reset(frame), self._info(pixel_distance(frame, self._goal_frame))
@@ -473,10 +505,11 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
             self._control_steps += 1
             if self._control_steps >= self.episode_control_steps:
                 break
+        self._steps += 1
         frame = self._render()
         distance = pixel_distance(frame, self._goal_frame)
         reward = -math.tanh(REWARD_SCALE * distance)
-        truncated = self._control_steps >= self.episode_control_steps
+        truncated = self._control_steps >= self.episode_control_steps or self._steps >= self.max_episode_steps
         self._episode_over = truncated
         return self._frames.push(frame), reward, False, truncated, self._info(distance)
 

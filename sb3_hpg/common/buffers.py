@@ -6,14 +6,15 @@ import mmap
 import platform
 import sys
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.wrappers import FrameStackObservation
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecFrameStack, VecNormalize, VecTransposeImage
 
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
 
@@ -39,6 +40,101 @@ def _gib(n_bytes: float) -> str:
     return f"{n_bytes / 1024**3:.2f} GiB"
 
 
+#: Key of ``env.metadata`` by which an env says that its observations are frame stacks:
+#: ``{"num_frames": k, "frame_channels": c}``, i.e. ``k`` frames of ``c`` channels along axis 0, oldest first
+#: (hpg_envs' pixel envs set it; any env may).
+FRAME_STACK_METADATA_KEY = "frame_stack"
+
+_warned_unknown_layout = False
+
+
+def _warn_unknown_frame_layout(buffer_name: str, obs_shape: tuple[int, ...]) -> None:
+    """Say once per process that image observations are stored whole, and how to store each frame once."""
+    global _warned_unknown_layout
+    if _warned_unknown_layout:
+        return
+    _warned_unknown_layout = True
+    warnings.warn(
+        f"{buffer_name}: nothing says how the image observations {obs_shape} are made of frames, so each one "
+        "is stored whole (correct, but a stack of k frames then takes k times the memory of storing each frame "
+        "once). If they are stacks of k frames along axis 0, oldest first, pass "
+        "replay_buffer_kwargs=dict(frame_stack=k) to store each frame once (frame_stack=1 confirms single "
+        "frames and silences this). HomomorphicTD3 and HomomorphicSAC read the layout themselves from SB3's "
+        f"VecFrameStack, gymnasium's FrameStackObservation and env.metadata[{FRAME_STACK_METADATA_KEY!r}] "
+        "(set by hpg_envs' pixel envs)."
+    )
+
+
+def _vec_frame_stack_layout(stack: VecFrameStack, shape: tuple[int, ...], transposed: bool) -> dict[str, int] | None:
+    """The layout made by a ``VecFrameStack`` whose output reaches the algorithm with shape ``shape``."""
+    if not isinstance(stack.observation_space, spaces.Box):
+        return None
+    stacked_shape = tuple(stack.observation_space.shape)
+    n_stack = int(stack.stacked_obs.n_stack)
+    repeat_axis = stack.stacked_obs.repeat_axis
+    if transposed:  # SB3's VecTransposeImage above: (H, W, C * n) -> (C * n, H, W)
+        along_axis_0 = (
+            repeat_axis == -1
+            and len(stacked_shape) == 3
+            and (stacked_shape[2], stacked_shape[0], stacked_shape[1]) == shape
+        )
+    else:
+        along_axis_0 = (repeat_axis == 0 or len(stacked_shape) == 1) and stacked_shape == shape
+    if not along_axis_0 or shape[0] % n_stack != 0:
+        return None
+    return {"frame_stack": n_stack, "frame_channels": shape[0] // n_stack}
+
+
+def env_frame_layout(env: VecEnv | None, observation_space: spaces.Space) -> dict[str, int] | None:
+    """
+    How the observations of ``env`` are made of frames, from what the env says (the outermost stacking wins):
+
+    1. an SB3 ``VecFrameStack`` whose stacked axis is axis 0 of the observations the algorithm sees (also after
+       SB3's ``VecTransposeImage`` of channel-last images);
+    2. gymnasium's ``FrameStackObservation`` (frames along a new leading axis) in every env;
+    3. ``env.metadata[FRAME_STACK_METADATA_KEY]`` (the same in every env, and matching the observation shape).
+
+    A wrong layout cannot give wrong samples: :meth:`NStepFrameStackReplayBuffer.add` checks that consecutive
+    observations chain and raises otherwise.
+
+    :param env: the algorithm's VecEnv (``None``: nothing is known)
+    :param observation_space: the observation space the algorithm (and its buffer) sees
+    :return: ``{"frame_stack": k, "frame_channels": c}`` for the replay buffer, or ``None`` when nothing says it
+    """
+    if env is None or not isinstance(observation_space, spaces.Box) or len(observation_space.shape) == 0:
+        return None
+    shape = tuple(observation_space.shape)
+    venv: Any = env
+    transposed = False
+    while isinstance(venv, VecEnvWrapper):
+        if isinstance(venv, VecFrameStack):
+            return _vec_frame_stack_layout(venv, shape, transposed)
+        if isinstance(venv, VecTransposeImage) and not venv.skip:
+            transposed = True
+        venv = venv.venv
+    if all(env.env_is_wrapped(FrameStackObservation)):
+        sizes = set(env.get_attr("stack_size"))
+        if len(sizes) == 1:
+            n_stack = int(sizes.pop())
+            if shape[0] % n_stack == 0:
+                return {"frame_stack": n_stack, "frame_channels": shape[0] // n_stack}
+        return None
+    declared = [m.get(FRAME_STACK_METADATA_KEY) if isinstance(m, Mapping) else None for m in env.get_attr("metadata")]
+    if declared[0] is None or any(d != declared[0] for d in declared):
+        return None
+    layout = declared[0]
+    try:
+        n_stack, channels = int(layout["num_frames"]), int(layout["frame_channels"])
+    except (TypeError, KeyError, ValueError) as e:
+        raise ValueError(
+            f"env.metadata[{FRAME_STACK_METADATA_KEY!r}] must be a dict {{'num_frames': int, 'frame_channels': "
+            f"int}} (frames along axis 0 of the observation, oldest first), got {layout!r}"
+        ) from e
+    if n_stack < 1 or channels < 1 or n_stack * channels != shape[0]:
+        return None  # a wrapper changed the observations since the env declared its layout
+    return {"frame_stack": n_stack, "frame_channels": channels}
+
+
 class NStepFrameStackReplayBuffer(ReplayBuffer):
     """
     Replay buffer that stores every observed frame once, rebuilds frame stacks at sampling time and returns,
@@ -48,13 +144,14 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     (``one_step_next_observations, one_step_rewards, one_step_dones``).
 
     **Frames.** An observation of shape ``(k * c, *rest)`` is a stack of ``k`` frames of shape ``(c, *rest)``
-    along axis 0, oldest first, newest last (SB3's ``VecFrameStack`` followed by ``VecTransposeImage``, and
-    channel-first frame-stack wrappers). ``k`` (``frame_stack``) and ``c`` (``frame_channels``) are found as:
-    ``frame_stack`` if given, else ``frame_channels`` if given, else, for channel-first uint8 images
-    ``(C, H, W)``: RGB frames (``c = 3``, ``k = C / 3``) when ``C`` is a multiple of 3, otherwise grayscale
-    frames (``c = 1``, ``k = C``, e.g. Atari's 4x84x84); channel-last images and non-image observations are
-    one frame (``k = 1``: the whole observation, stored once per transition). A wrong guess is caught by the
-    frame-stack check of :meth:`add` (pass ``frame_stack=1`` to store whole observations).
+    along axis 0, oldest first, newest last (SB3's ``VecFrameStack``, followed by ``VecTransposeImage`` for
+    channel-last images; gymnasium's ``FrameStackObservation``; hpg_envs' pixel envs). ``k`` (``frame_stack``)
+    and ``c`` (``frame_channels``) are given by the user, or by ``HomomorphicTD3`` / ``HomomorphicSAC`` from what
+    the env says (:func:`env_frame_layout`). When neither is given the whole observation is one frame
+    (``k = 1``: stored once per transition, always correct); for images this is said once per process, with how
+    to store each frame once. The layout is never guessed from the shape. Whatever the layout, :meth:`add` checks
+    that the older frames of ``next_obs`` are the newer frames of ``obs`` and raises otherwise, so a wrong
+    layout cannot give wrong samples.
 
     **Storage layout.** Each env ``e`` owns a ring of ``frame_capacity`` frame slots in one frame store of
     shape ``(n_envs * frame_capacity, *frame_shape)`` (slot of the absolute frame number ``f`` of env ``e``:
@@ -99,7 +196,9 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
     :param action_space: Action space
     :param device: PyTorch device of the sampled tensors
     :param n_envs: Number of parallel environments, each its own episode stream
-    :param optimize_memory_usage: Must be False: this buffer always stores each observation once
+    :param optimize_memory_usage: Accepted for SB3 compatibility and without effect: this buffer always stores
+        each frame once, with correct timeout handling (so, unlike SB3's ``ReplayBuffer``, it may be combined
+        with ``handle_timeout_termination=True``)
     :param handle_timeout_termination: Treat ``infos[i]["TimeLimit.truncated"]`` as a truncation (bootstrap);
         when False every ``done`` is a termination
     :param n_steps: Number of steps of the n-step return (1 gives plain TD targets)
@@ -142,17 +241,12 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
             )
         if not isinstance(observation_space, (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
             raise NotImplementedError(f"{type(self).__name__} does not support {type(observation_space).__name__}")
-        if optimize_memory_usage:
-            raise ValueError(
-                f"{type(self).__name__} always stores each observation once: "
-                "leave optimize_memory_usage=False (the SB3 option is not needed and not supported)"
-            )
         if storage not in ("auto", "contiguous", "chunks"):
             raise ValueError(f"storage must be 'auto', 'contiguous' or 'chunks', not {storage!r}")
         # Not ReplayBuffer.__init__: it would allocate the full observation arrays.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
-        self.optimize_memory_usage = False
+        self.optimize_memory_usage = bool(optimize_memory_usage)  # no effect: frames are always stored once
         self.handle_timeout_termination = handle_timeout_termination
 
         n_steps = int(n_steps)
@@ -217,21 +311,35 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
 
     # ------------------------------------------------------------------ setup
 
+    @staticmethod
+    def with_env_frame_layout(
+        replay_buffer_kwargs: dict[str, Any], env: VecEnv | None, observation_space: spaces.Space
+    ) -> dict[str, Any]:
+        """
+        ``replay_buffer_kwargs`` completed by the frame layout that ``env`` declares (:func:`env_frame_layout`),
+        unless ``frame_stack`` or ``frame_channels`` is already given (the user's choice wins). Called by
+        ``HomomorphicTD3`` / ``HomomorphicSAC`` before they build the buffer.
+
+        :return: a new dict
+        """
+        kwargs = dict(replay_buffer_kwargs)
+        if kwargs.get("frame_stack") is None and kwargs.get("frame_channels") is None:
+            kwargs.update(env_frame_layout(env, observation_space) or {})
+        return kwargs
+
     def _infer_frames(self, frame_stack: int | None, frame_channels: int | None) -> tuple[int, int]:
         """:return: (frames per observation, size of a frame along axis 0)"""
         if len(self.obs_shape) == 0:
             raise NotImplementedError(f"{type(self).__name__} needs observations with at least one dimension")
         n_total = self.obs_shape[0]
-        if frame_stack is not None and frame_stack < 1:
-            raise ValueError(f"frame_stack must be >= 1, got {frame_stack}")
-        if frame_channels is not None and frame_channels < 1:
-            raise ValueError(f"frame_channels must be >= 1, got {frame_channels}")
+        for name, value in (("frame_stack", frame_stack), ("frame_channels", frame_channels)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+                raise ValueError(f"{name} must be an int >= 1 (or None), got {value!r}")
         if frame_stack is None and frame_channels is None:
-            # channel-first as SB3 sees it: the first dimension is the smallest
-            if self.is_image and n_total <= min(self.obs_shape[1:]):
-                frame_channels = 3 if n_total % 3 == 0 else 1
-            else:
-                frame_channels = n_total
+            # Nothing says how the observation is made of frames: store it whole (always correct)
+            if self.is_image and n_total > 1:
+                _warn_unknown_frame_layout(type(self).__name__, self.obs_shape)
+            frame_channels = n_total
         if frame_stack is None:
             assert frame_channels is not None
             frame_stack = n_total // frame_channels
@@ -495,6 +603,12 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
 
         # Check everything (and reserve memory) before changing anything
         starts = self._need_start.copy()
+        prev = (self.pos - 1) % self.buffer_size
+        # An episode end written into ``dones`` from outside since the last add(): SB3's ``_setup_learn`` does so
+        # (with optimize_memory_usage=True, before it resets the env) to cut the last trajectory. It is stored as
+        # a truncation (bootstrap), and the next obs starts an episode.
+        cut = ~starts & (self.dones[prev] > 0) if self._n_added > 0 else np.zeros(self.n_envs, dtype=bool)
+        starts |= cut
         broken = np.zeros(self.n_envs, dtype=bool)
         equal_nan = self.obs_dtype.kind == "f"
         for e in range(self.n_envs):
@@ -522,9 +636,9 @@ class NStepFrameStackReplayBuffer(ReplayBuffer):
                     "again with an env reset); the previous transition is stored as truncated."
                 )
                 self._warned_broken = True
-            prev = (self.pos - 1) % self.buffer_size
             self.dones[prev, broken] = 1.0
             self.timeouts[prev, broken] = 1.0
+        self.timeouts[prev, cut] = 1.0
 
         for e in range(self.n_envs):
             w = int(self._frames_written[e])

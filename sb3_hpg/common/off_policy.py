@@ -108,6 +108,19 @@ class HomomorphicOffPolicyMixin:
         check_observation_space(env.observation_space, algorithm)
         return env
 
+    def learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> Any:
+        """SB3's ``learn`` after a check of ``total_timesteps``: an integer >= 0 (``1e5`` is fine, ``-5`` or
+        ``1.5`` raise ``ValueError``; SB3 itself would run nothing, or round)."""
+        if (
+            isinstance(total_timesteps, bool)
+            or not isinstance(total_timesteps, (int, float, np.integer, np.floating))
+            or not np.isfinite(total_timesteps)
+            or total_timesteps != int(total_timesteps)
+            or total_timesteps < 0
+        ):
+            raise ValueError(f"total_timesteps must be an integer >= 0, got {total_timesteps!r}")
+        return super().learn(int(total_timesteps), *args, **kwargs)  # type: ignore[misc]
+
     def _init_homomorphic(
         self,
         *,
@@ -184,6 +197,9 @@ class HomomorphicOffPolicyMixin:
                 f"in each sample (NStepFrameStackReplayBuffer or a subclass), got {self.replay_buffer_class}"
             )
         self.replay_buffer_kwargs = dict(self.replay_buffer_kwargs)  # never mutate the caller's dict
+        self.replay_buffer_kwargs = self.replay_buffer_class.with_env_frame_layout(
+            self.replay_buffer_kwargs, self.env, self.observation_space
+        )
         for key, value in [("n_steps", self.n_steps), ("gamma", self.gamma)]:
             if self.replay_buffer_kwargs.get(key, value) != value:
                 raise ValueError(

@@ -1,5 +1,7 @@
 """Networks shared by the sb3_hpg policies: the DrQ-v2 pixel encoder and the twin abstract critic."""
 
+from typing import Any
+
 import gymnasium as gym
 import torch as th
 from gymnasium import spaces
@@ -10,23 +12,37 @@ from torch import nn
 from sb3_hpg.common.augmentation import random_shift
 
 
-def check_image_space(observation_space: gym.Space, name: str) -> None:
+class ImageSpaceError(ValueError, AssertionError):
     """
-    Raise a ``ValueError`` naming the problem unless ``observation_space`` is a uint8,
-    channel-first image space (what SB3 hands a CNN after its automatic ``VecTransposeImage``).
+    An observation space that a CNN cannot read. A ``ValueError``, and also an ``AssertionError``: SB3's own
+    ``NatureCNN`` raises that type for the same problem, and code (SB3's tests among it) checks for it.
+    """
+
+
+def check_image_space(observation_space: gym.Space, name: str, normalized_image: bool = False) -> None:
+    """
+    Raise an :class:`ImageSpaceError` naming the problem unless ``observation_space`` is a channel-first image
+    space (what SB3 hands a CNN after its automatic ``VecTransposeImage``): uint8 in [0, 255], or, with
+    ``normalized_image=True`` (SB3 passes it for ``normalize_images=False``), any 3-d Box of image-like shape.
 
     :param observation_space: the observation space the CNN will read
     :param name: name of the network, for the message
+    :param normalized_image: the images are given already normalised (no dtype or bounds check)
     """
     if isinstance(observation_space, spaces.Dict):
-        raise ValueError(f"{name} reads a single image, not a Dict observation space: {observation_space}")
-    if not is_image_space(observation_space, check_channels=False, normalized_image=False):
-        raise ValueError(
-            f"{name} needs images: a 3-d Box of dtype uint8 with bounds [0, 255], shape (channels, height, width); "
-            f"got {observation_space}. For state vectors use 'MlpPolicy'."
+        raise ImageSpaceError(f"{name} reads a single image, not a Dict observation space: {observation_space}")
+    if not is_image_space(observation_space, check_channels=False, normalized_image=normalized_image):
+        needs = (
+            "a 3-d Box, shape (channels, height, width)"
+            if normalized_image
+            else "a 3-d Box of dtype uint8 with bounds [0, 255], shape (channels, height, width) (or, for images "
+            "that are already normalised, policy_kwargs=dict(normalize_images=False))"
+        )
+        raise ImageSpaceError(
+            f"{name} needs images: {needs}; got {observation_space}. For state vectors use 'MlpPolicy'."
         )
     if not is_image_space_channels_first(observation_space):  # type: ignore[arg-type]
-        raise ValueError(
+        raise ImageSpaceError(
             f"{name} needs channel-first images (channels, height, width); got shape {observation_space.shape}. "
             "SB3 transposes channel-last image envs automatically (VecTransposeImage) when it wraps them; "
             "a VecEnv built by hand must be wrapped with VecTransposeImage."
@@ -38,11 +54,15 @@ class DrQv2Encoder(BaseFeaturesExtractor):
     Pixel encoder E_mu of DrQ-v2 / DHPG (paper appendix E): four 3x3 convolutions with 32 filters
     (stride 2, then 1) and ReLU, flattened, then Linear -> LayerNorm -> tanh to ``features_dim``.
     The input is the image scaled to [0, 1] by SB3's ``preprocess_obs`` and centred (x - 0.5).
+    Initialisation as DrQ-v2's ``utils.weight_init``: orthogonal weights (convolutions with the ReLU gain),
+    zero biases; LayerNorm at PyTorch's default (weight 1, bias 0).
 
     :param observation_space: uint8 channel-first image space, e.g. ``(9, 84, 84)`` for 3 stacked RGB frames
     :param features_dim: dimension of the latent state s (paper: 50)
     :param n_filters: channels of every convolution
     :param n_conv_layers: number of convolutions (the first has stride 2)
+    :param normalized_image: the observations are already normalised images (SB3 sets it for
+        ``normalize_images=False``): any 3-d channel-first Box is accepted, and is centred as it is
     :param augment_pad: if > 0, DrQ random shift of the input by up to this many pixels whenever the module is in
         training mode. Off by default: the DHPG algorithms augment each batch themselves. It lets a plain SB3
         ``TD3``/``SAC`` be a DrQ-style baseline (SB3 puts the online networks in training mode during
@@ -56,8 +76,9 @@ class DrQv2Encoder(BaseFeaturesExtractor):
         n_filters: int = 32,
         n_conv_layers: int = 4,
         augment_pad: int = 0,
+        normalized_image: bool = False,
     ) -> None:
-        check_image_space(observation_space, type(self).__name__)
+        check_image_space(observation_space, type(self).__name__, normalized_image=normalized_image)
         if features_dim < 1 or n_filters < 1 or n_conv_layers < 1:
             raise ValueError("features_dim, n_filters and n_conv_layers must be >= 1")
         if augment_pad < 0:
@@ -80,6 +101,21 @@ class DrQv2Encoder(BaseFeaturesExtractor):
         self.augment_pad = augment_pad
         self.apply(_orthogonal_init)
 
+    @staticmethod
+    def policy_features_extractor_kwargs(
+        features_extractor_class: type[BaseFeaturesExtractor],
+        features_extractor_kwargs: dict[str, Any] | None,
+        normalize_images: bool,
+    ) -> dict[str, Any] | None:
+        """
+        The ``features_extractor_kwargs`` a policy hands to SB3: with ``normalized_image=True`` for a
+        ``DrQv2Encoder`` when ``normalize_images=False``, as SB3 does for its own ``NatureCNN`` only (a new dict;
+        the caller's is not modified).
+        """
+        if normalize_images or not issubclass(features_extractor_class, DrQv2Encoder):
+            return features_extractor_kwargs
+        return {"normalized_image": True, **(features_extractor_kwargs or {})}
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         if self.augment_pad > 0 and self.training:
             observations = random_shift(observations, self.augment_pad)
@@ -87,7 +123,7 @@ class DrQv2Encoder(BaseFeaturesExtractor):
 
 
 def _orthogonal_init(module: nn.Module) -> None:
-    """Orthogonal initialisation of DrQ-v2 (ReLU gain for convolutions)."""
+    """DrQ-v2's ``weight_init``: orthogonal weights (ReLU gain for convolutions, 1 for linear layers), zero biases."""
     if isinstance(module, nn.Linear):
         nn.init.orthogonal_(module.weight)
         nn.init.zeros_(module.bias)

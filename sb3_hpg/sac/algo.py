@@ -1,5 +1,7 @@
 """HomomorphicSAC: stochastic Deep Homomorphic Policy Gradient (DHPG) with policy lifting, on SB3's SAC."""
 
+import math
+import numbers
 from typing import Any, ClassVar, TypeVar
 
 import torch as th
@@ -69,7 +71,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     :param replay_buffer_class: a replay buffer returning 1-step and n-step fields
         (default :class:`NStepFrameStackReplayBuffer`, storing each frame once)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer (``n_steps``/``gamma`` come from the algorithm)
-    :param optimize_memory_usage: not supported (the default buffer already stores each frame once)
+    :param optimize_memory_usage: accepted as in SB3, without effect on the default buffer (it always stores each
+        frame once, and handles timeouts correctly either way); SB3's warning when ``learn()`` is called again with
+        ``reset_num_timesteps=True`` (the last trajectory is cut, stored as a truncation) is kept
     :param n_steps: n of the n-step return of the actual and abstract critics (1: plain TD)
     :param ent_coef: entropy coefficient alpha of the acting policy (``"auto"``, ``"auto_<init>"`` or a float)
     :param ent_coef_learning_rate: learning rate of the learned temperature(s); ``None``: ``learning_rate``
@@ -171,11 +175,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             raise ValueError("policy_delay and target_update_interval must be >= 1")
         if use_sde or use_sde_at_warmup:
             raise ValueError("HomomorphicSAC does not support gSDE (use_sde=True)")
-        if optimize_memory_usage:
-            raise ValueError(
-                "optimize_memory_usage is not supported: the default NStepFrameStackReplayBuffer already stores each "
-                "frame once and handles timeouts correctly."
-            )
+        self._check_ent_coef(ent_coef)
         self._check_abstract_ent_coef(abstract_ent_coef)
         super().__init__(
             policy,
@@ -201,7 +201,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             use_sde_at_warmup=False,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
+            policy_kwargs=None if policy_kwargs is None else dict(policy_kwargs),  # SB3's SAC adds use_sde to it
             verbose=verbose,
             seed=seed,
             device=device,
@@ -246,6 +246,25 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             )
         if float(value) < 0:
             raise ValueError(f"abstract_ent_coef must be >= 0, got {value}")
+
+    @staticmethod
+    def _check_ent_coef(value: Any) -> None:
+        """``ent_coef`` must be ``"auto"``, ``"auto_<init>"`` with a finite init > 0, or a finite float > 0."""
+        message = f"ent_coef must be 'auto', 'auto_<initial value > 0>' or a float > 0, got {value!r}"
+        if isinstance(value, str):
+            if value == "auto":
+                return
+            try:
+                initial = float(value[5:]) if value.startswith("auto_") else math.nan
+            except ValueError:
+                initial = math.nan
+            if not (math.isfinite(initial) and initial > 0):
+                raise ValueError(message)
+            return
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ValueError(message)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(message)
 
     def _setup_model(self) -> None:
         super()._setup_model()

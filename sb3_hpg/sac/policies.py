@@ -121,7 +121,9 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
             use_expln=use_expln,
             clip_mean=clip_mean,
             features_extractor_class=features_extractor_class,
-            features_extractor_kwargs=features_extractor_kwargs,
+            features_extractor_kwargs=DrQv2Encoder.policy_features_extractor_kwargs(
+                features_extractor_class, features_extractor_kwargs, normalize_images
+            ),
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,

@@ -61,7 +61,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         (default :class:`NStepFrameStackReplayBuffer`, storing each frame once)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer (``n_steps`` and ``gamma`` come from
         the algorithm)
-    :param optimize_memory_usage: not supported (the default buffer already stores each frame once)
+    :param optimize_memory_usage: accepted as in SB3, without effect on the default buffer (it always stores each
+        frame once, and handles timeouts correctly either way); SB3's warning when ``learn()`` is called again with
+        ``reset_num_timesteps=True`` (the last trajectory is cut, stored as a truncation) is kept
     :param n_steps: n of the n-step return of the actual and abstract critics (1: plain TD)
     :param policy_delay: the actor and the targets are updated every ``policy_delay`` critic updates
     :param target_policy_noise: SD of the Gaussian smoothing noise of the target action
@@ -138,11 +140,6 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
         if target_policy_noise < 0 or target_noise_clip < 0:
             raise ValueError("target_policy_noise and target_noise_clip must be >= 0")
-        if optimize_memory_usage:
-            raise ValueError(
-                "optimize_memory_usage is not supported: the default NStepFrameStackReplayBuffer already stores each "
-                "frame once and handles timeouts correctly."
-            )
         super().__init__(
             policy,
             env,

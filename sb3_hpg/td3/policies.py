@@ -89,7 +89,9 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, TD3Policy):
             net_arch=[256, 256] if net_arch is None else net_arch,
             activation_fn=activation_fn,
             features_extractor_class=features_extractor_class,
-            features_extractor_kwargs=features_extractor_kwargs,
+            features_extractor_kwargs=DrQv2Encoder.policy_features_extractor_kwargs(
+                features_extractor_class, features_extractor_kwargs, normalize_images
+            ),
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
