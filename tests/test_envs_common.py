@@ -201,3 +201,22 @@ def test_registered_specs_keep_no_time_limit_of_their_own() -> None:
         env = gym.make("DMC-cartpole-swingup-v0")  # no TimeLimit: the wrapper does nothing
     assert env.unwrapped.max_episode_steps == 500
     assert copy.deepcopy(env.spec).additional_wrappers == gym.spec("DMC-cartpole-swingup-v0").additional_wrappers
+
+
+# ---------------------------------------------------------------------------------------------- item 11
+
+
+def test_what_fastest_rendering_changes_is_as_documented() -> None:
+    """envs/README.md: "fastest" darkens the scene (reacher: mean |difference| 23, brightness -23 of 255) while
+    "fast" keeps the look; cartpole barely changes."""
+    frames = {}
+    for task, name in (("reacher", "easy"), ("cartpole", "swingup")):
+        for quality in ("standard", "fast", "fastest"):
+            env = DMCEnv(task, name, pixels=True, frame_stack=1, render_quality=quality)
+            frames[task, quality] = env.reset(seed=0)[0].astype(np.float64)
+            env.close()
+    reacher = frames["reacher", "fastest"] - frames["reacher", "standard"]
+    assert 20 < np.abs(reacher).mean() < 26 and -26 < reacher.mean() < -20
+    for task in ("reacher", "cartpole"):
+        assert np.abs(frames[task, "fast"] - frames[task, "standard"]).mean() < 0.1
+    assert np.abs(frames["cartpole", "fastest"] - frames["cartpole", "standard"]).mean() < 2

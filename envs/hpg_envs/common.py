@@ -19,7 +19,10 @@ from gymnasium.utils import seeding
 #: Rendering-quality presets accepted by every MuJoCo-rendered env (``render_quality`` kwarg).
 #: ``"standard"``: the model's own look (its shadow map, 4x multisampling);
 #: ``"fast"``: shadow map of :data:`FAST_SHADOW_SIZE`² (same look, slightly softer shadow edges);
-#: ``"fastest"``: no shadows and no multisampling.
+#: ``"fastest"``: no shadows and no multisampling. Not only the shadows go: MuJoCo lights a scene light that casts
+#: no shadow differently, and the scenes turn darker (mean |difference| to ``"standard"`` on the 0-255 scale,
+#: 84x84: reacher 23, pendulum 14, walker / quadruped / finger / ball_in_cup / Rotate 5-7, cartpole / cheetah /
+#: hopper ~1; ``envs/README.md``). An agent should be trained and evaluated with the same preset.
 RENDER_QUALITIES = ("standard", "fast", "fastest")
 FAST_SHADOW_SIZE = 512
 #: Largest accepted image side; the off-screen buffer is enlarged to the requested size when needed.

@@ -94,7 +94,8 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray]):
     :param camera_id: camera index or name; ``None``: 0, or 2 for quadruped
     :param frame_stack: frames per pixel observation (1 for stacking outside, e.g. ``VecFrameStack``)
     :param render_quality: ``"standard"`` (the model's look), ``"fast"`` (512² shadow map) or
-        ``"fastest"`` (no shadows, no multisampling); see ``envs/README.md`` for frames/s
+        ``"fastest"`` (no shadows, no multisampling, darker lighting on several tasks); see ``envs/README.md``
+        for frames/s and what each changes
     :param render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns an ``(height, width, 3)`` frame)
     :param task_kwargs: extra ``task_kwargs`` for ``suite.load`` (``"random"`` is set by ``reset(seed=...)``)
     :param environment_kwargs: ``environment_kwargs`` for ``suite.load`` (e.g. ``{"n_sub_steps": 2}``); its

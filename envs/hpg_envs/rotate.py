@@ -265,7 +265,8 @@ class RotateEnv(gym.Env[np.ndarray, np.ndarray]):
     :param height: image height
     :param width: image width
     :param frame_stack: frames per observation
-    :param render_quality: ``"standard"``, ``"fast"`` or ``"fastest"`` (see ``hpg_envs.common``)
+    :param render_quality: ``"standard"``, ``"fast"`` or ``"fastest"`` (see ``hpg_envs.common``; ``"fastest"``
+        also darkens the scene)
     :param render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the newest frame)
     :param episode_control_steps: control steps per episode
     """
