@@ -85,7 +85,7 @@ def main() -> None:
 
     candidates = {
         "NStepFrameStackReplayBuffer": lambda size: NStepFrameStackReplayBuffer(
-            size, OBS_SPACE, ACTION_SPACE, "cpu", n_steps=args.n_steps
+            size, OBS_SPACE, ACTION_SPACE, "cpu", n_steps=args.n_steps, frame_stack=3
         ),
         "NStepReplayBuffer": lambda size: NStepReplayBuffer(size, OBS_SPACE, ACTION_SPACE, "cpu", n_steps=args.n_steps),
         "ReplayBuffer": lambda size: ReplayBuffer(size, OBS_SPACE, ACTION_SPACE, "cpu"),
@@ -103,7 +103,9 @@ def main() -> None:
         n_bytes = array_bytes(buffer)
         if isinstance(buffer, NStepFrameStackReplayBuffer):
             capacity_per_transition = buffer.nbytes_estimate / n
-            projected = NStepFrameStackReplayBuffer(10**6, OBS_SPACE, ACTION_SPACE, "cpu").nbytes_estimate
+            projected = NStepFrameStackReplayBuffer(
+                10**6, OBS_SPACE, ACTION_SPACE, "cpu", frame_stack=3
+            ).nbytes_estimate
         else:
             capacity_per_transition = n_bytes / n
             projected = capacity_per_transition * 10**6

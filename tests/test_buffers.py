@@ -47,6 +47,11 @@ class Streams:
         """The frame-stack kwargs of the buffer (the layout the env would declare)."""
         return dict(frame_stack=self.k) if self.pixels else {}
 
+    def buffer(self, buffer_size, **kwargs):
+        """A buffer for these streams (on the CPU, gamma GAMMA, the streams' frame layout unless given)."""
+        kwargs = {"gamma": GAMMA, **self.layout, **kwargs}
+        return NStepFrameStackReplayBuffer(buffer_size, self.observation_space, self.action_space, "cpu", **kwargs)
+
     def _frame(self):
         return self.rng.integers(0, 256, size=self.frame_shape, dtype=np.uint8)
 
@@ -199,17 +204,7 @@ def test_frame_stack_of_state_vectors():
     """frame_stack also applies to stacked state vectors (frames along axis 0)."""
     streams = Streams(2, pixels=True, k=2, frame_shape=(3,), seed=5)
     streams.observation_space = spaces.Box(0, 255, streams.obs_shape, np.uint8)
-    buffer = NStepFrameStackReplayBuffer(
-        60,
-        streams.observation_space,
-        streams.action_space,
-        "cpu",
-        n_envs=2,
-        n_steps=3,
-        gamma=GAMMA,
-        frame_stack=2,
-        frame_capacity=100,
-    )
+    buffer = streams.buffer(60, n_envs=2, n_steps=3, frame_stack=2, frame_capacity=100)
     assert buffer.frame_shape == (3,) and not buffer.is_image
     for _ in range(50):
         streams.step(buffer)
@@ -220,9 +215,7 @@ def test_frame_stack_of_state_vectors():
 def test_short_episodes_drop_oldest_transitions(small_chunks):
     """When the frame store fills before the transition ring, the oldest transitions become invalid, never wrong."""
     streams = Streams(2, pixels=True, p_end=0.4, seed=3)
-    buffer = NStepFrameStackReplayBuffer(
-        100, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA, frame_stack=3
-    )
+    buffer = streams.buffer(100, n_envs=2, n_steps=3, frame_stack=3)
     assert buffer.frame_capacity == 50 + 2 + 3 + 1
     with pytest.warns(UserWarning, match="frame_capacity"):
         for _ in range(150):
@@ -237,11 +230,7 @@ def test_short_episodes_drop_oldest_transitions(small_chunks):
 
 def make_buffer(n_steps=3, pixels=True, n_envs=1, buffer_size=50, **kwargs):
     streams = Streams(n_envs, pixels=pixels)
-    kwargs.setdefault("gamma", GAMMA)
-    kwargs = {**streams.layout, **kwargs}
-    buffer = NStepFrameStackReplayBuffer(
-        buffer_size, streams.observation_space, streams.action_space, "cpu", n_envs=n_envs, n_steps=n_steps, **kwargs
-    )
+    buffer = streams.buffer(buffer_size, n_envs=n_envs, n_steps=n_steps, **kwargs)
     return buffer, streams
 
 
@@ -369,17 +358,7 @@ def assert_same_samples(a, b):
 @pytest.mark.parametrize("storage", ["contiguous", "chunks"])
 def test_pickle_round_trip(storage, small_chunks):
     streams = Streams(2, pixels=True, seed=11)
-    buffer = NStepFrameStackReplayBuffer(
-        80,
-        streams.observation_space,
-        streams.action_space,
-        "cpu",
-        n_envs=2,
-        n_steps=3,
-        gamma=GAMMA,
-        storage=storage,
-        frame_stack=3,
-    )
+    buffer = streams.buffer(80, n_envs=2, n_steps=3, storage=storage, frame_stack=3)
     for _ in range(100):
         streams.step(buffer)
     loaded = pickle.loads(pickle.dumps(buffer, protocol=pickle.HIGHEST_PROTOCOL))
@@ -568,9 +547,7 @@ def test_frame_layout_is_given_never_guessed():
 def test_memory_estimate_matches_allocation(small_chunks):
     streams = Streams(2, pixels=True, seed=2)
     for storage in ("contiguous", "chunks"):
-        buffer = NStepFrameStackReplayBuffer(
-            60, streams.observation_space, streams.action_space, "cpu", n_envs=2, storage=storage, frame_stack=3
-        )
+        buffer = streams.buffer(60, n_envs=2, storage=storage, frame_stack=3)
         frames = 2 * buffer.frame_capacity * buffer.frame_nbytes
         small = sum(a.nbytes for a in (buffer.actions, buffer.rewards, buffer.dones, buffer.timeouts, buffer.frame_pos))
         assert buffer.nbytes_estimate == frames + small + buffer._last_next_obs.nbytes
@@ -625,16 +602,7 @@ def test_memory_warning_and_error(monkeypatch):
 def test_sampled_batches_are_never_overwritten(storage):
     """Output arrays are recycled only once nothing refers to them: a batch (or a view of it) that is kept stays intact."""
     streams = Streams(1, pixels=True, seed=4)
-    buffer = NStepFrameStackReplayBuffer(
-        50,
-        streams.observation_space,
-        streams.action_space,
-        "cpu",
-        n_steps=3,
-        storage=storage,
-        frame_capacity=150,
-        frame_stack=3,
-    )
+    buffer = streams.buffer(50, n_steps=3, storage=storage, frame_capacity=150, frame_stack=3)
     for _ in range(50):
         streams.step(buffer)
     kept = [buffer.sample(16) for _ in range(4)]
@@ -699,17 +667,13 @@ def test_storage_fallback_when_no_reservation(monkeypatch):
 
     monkeypatch.setattr(buffers_module.mmap, "mmap", failing_mmap)
     streams = Streams(1, pixels=True, seed=9)
-    buffer = NStepFrameStackReplayBuffer(
-        30, streams.observation_space, streams.action_space, "cpu", n_steps=2, frame_stack=3
-    )
+    buffer = streams.buffer(30, n_steps=2, frame_stack=3)
     assert buffer._frames is None and buffer._segments is not None
     for _ in range(20):
         streams.step(buffer)
     check_against_reference(buffer, streams)
     with pytest.raises(MemoryError, match=r"buffer_size=30.*smaller buffer_size"):
-        NStepFrameStackReplayBuffer(
-            30, streams.observation_space, streams.action_space, "cpu", storage="contiguous", frame_stack=3
-        )
+        streams.buffer(30, storage="contiguous", frame_stack=3)
 
 
 # ---------------------------------------------------------------------------------------------- frame layout
@@ -721,9 +685,7 @@ def test_unstacked_images_of_any_channel_count(channels):
     """Images that are not frame stacks (every observation new, as SB3's FakeImageEnv) are stored and sampled
     exactly, whatever their channel count (a channel-count guess used to fail on the first add)."""
     streams = Streams(2, pixels=True, k=1, frame_shape=(channels, 9, 8), seed=channels)
-    buffer = NStepFrameStackReplayBuffer(
-        60, streams.observation_space, streams.action_space, "cpu", n_envs=2, n_steps=3, gamma=GAMMA
-    )
+    buffer = streams.buffer(60, n_envs=2, n_steps=3, frame_stack=None)
     assert (buffer.frame_stack, buffer.frame_channels) == (1, channels)
     for _ in range(45):
         streams.step(buffer)
@@ -735,10 +697,8 @@ def test_stacks_stored_whole_without_a_layout_match_reference():
     """A frame stack stored without its layout: each observation whole, the same samples (only more memory)."""
     streams = Streams(2, pixels=True, seed=21)
     kwargs = dict(n_envs=2, n_steps=3, gamma=GAMMA, frame_capacity=120)  # no early drop in either
-    whole = NStepFrameStackReplayBuffer(60, streams.observation_space, streams.action_space, "cpu", **kwargs)
-    stacked = NStepFrameStackReplayBuffer(
-        60, streams.observation_space, streams.action_space, "cpu", frame_stack=3, **kwargs
-    )
+    whole = streams.buffer(60, frame_stack=None, **kwargs)
+    stacked = streams.buffer(60, frame_stack=3, **kwargs)
     for _ in range(45):
         args = streams.step(whole)
         stacked.add(*copy.deepcopy(args))

@@ -494,3 +494,14 @@ def test_subprocess_record_video_and_optimize(tmp_path):
     assert "Number of finished trials:  2" in result.stdout
     report = pd.read_csv(next((tmp_path / "hpg_sac").glob("report_*.csv")))
     assert len(report) == 2 and report["params_lifting_coef"].notna().all()
+
+
+def test_baselines_store_each_pixel_frame_once(tmp_path, capsys):
+    """SB3's own TD3 (drqv2, td3, sac baselines) with NStepFrameStackReplayBuffer gets the env's frame layout."""
+    from stable_baselines3 import TD3
+
+    assert main(["train", *train_args("drqv2", PIXEL_ENV, tmp_path, n=30)]) == 0
+    capsys.readouterr()
+    model = TD3.load(run_dir(tmp_path, "drqv2", PIXEL_ENV) / f"{PIXEL_ENV}.zip")
+    assert model.replay_buffer_kwargs["frame_stack"] == 3 and model.replay_buffer_kwargs["frame_channels"] == 3
+    assert model.replay_buffer.frame_stack == 3

@@ -31,8 +31,10 @@ import yaml
 from gymnasium import spaces
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS, get_class_by_name
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
 from sb3_hpg.common.noise import LinearNormalActionNoise
 
 
@@ -357,7 +359,23 @@ class HPGExperimentManager(ExperimentManager):
             del hyperparams["noise_type"]
             hyperparams["action_noise"] = noise
             print(f"Applying {noise!r}")
+        self._add_frame_layout(hyperparams, env)
         return super()._preprocess_action_noise(hyperparams, saved_hyperparams, env)
+
+    @staticmethod
+    def _add_frame_layout(hyperparams: dict[str, Any], env: VecEnv) -> None:
+        """
+        Give an ``NStepFrameStackReplayBuffer`` the frame layout the env declares, for every algorithm: SB3's own
+        TD3 / SAC (the ``td3``, ``sac``, ``drqv2`` baselines) do not look for it, and would store each observation
+        whole. The observation space is the one SB3 will see (after its automatic ``VecTransposeImage``).
+        """
+        buffer_class = hyperparams.get("replay_buffer_class")
+        if not (isinstance(buffer_class, type) and issubclass(buffer_class, NStepFrameStackReplayBuffer)):
+            return
+        wrapped = BaseAlgorithm._wrap_env(env, verbose=0, monitor_wrapper=False)
+        hyperparams["replay_buffer_kwargs"] = buffer_class.with_env_frame_layout(
+            hyperparams.get("replay_buffer_kwargs") or {}, wrapped, wrapped.observation_space
+        )
 
     def objective(self, trial: optuna.Trial) -> float:
         hyperparams = self._hyperparams

@@ -10,7 +10,8 @@ The test files come from SB3's source distribution of the installed SB3 version 
     python tests/sb3_suite/run_sb3_tests.py --original   # SB3's own SAC/TD3: the baseline
     python tests/sb3_suite/run_sb3_tests.py -- -x -k cnn # extra pytest arguments after --
 
-The exit status is pytest's; a summary line with the counts is printed last (and written to ``--json``).
+The exit status is pytest's (3 when the sdist cannot be found or downloaded); a summary line with the counts is
+printed last (and written to ``--json``). ``SB3_SDIST`` may name the sdist instead of ``--sdist``.
 """
 
 import argparse
@@ -46,7 +47,7 @@ def find_sdist(sdist: str | None, cache: Path, version: str) -> Path:
     if sdist is not None:
         path = Path(sdist)
         if not path.exists():
-            raise FileNotFoundError(f"--sdist {path} does not exist")
+            raise SdistUnavailable(f"the SB3 sdist {path} does not exist")
         return path
     archive = cache / f"stable_baselines3-{version}.tar.gz"
     if not archive.exists():
@@ -55,7 +56,7 @@ def find_sdist(sdist: str | None, cache: Path, version: str) -> Path:
         command += ["--no-binary", ":all:", "-d", str(cache), "-q"]
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0 or not archive.exists():
-            raise RuntimeError(
+            raise SdistUnavailable(
                 f"Could not download SB3 {version}'s source distribution ({' '.join(command)}):\n{result.stderr}\n"
                 "Download it by hand and pass --sdist PATH."
             )
@@ -94,7 +95,14 @@ def summarize(junit_xml: Path) -> dict[str, int]:
     return counts
 
 
-def run(original: bool = False, sdist: str | None = None, cache: Path = DEFAULT_CACHE, pytest_args=()) -> int:
+class SdistUnavailable(RuntimeError):
+    """SB3's source distribution could not be found or downloaded."""
+
+
+def run(
+    original: bool = False, sdist: str | None = None, cache: Path = DEFAULT_CACHE, pytest_args=()
+) -> tuple[int, dict[str, int]]:
+    """Run the selection; return pytest's exit status and the counts of the JUnit report."""
     version = installed_sb3_version()
     archive = find_sdist(sdist, cache, version)
     with tempfile.TemporaryDirectory(prefix="sb3_tests_") as tmp:
@@ -115,12 +123,18 @@ def run(original: bool = False, sdist: str | None = None, cache: Path = DEFAULT_
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--original", action="store_true", help="run SB3's own SAC/TD3 (the baseline)")
-    parser.add_argument("--sdist", help="SB3 sdist archive or extracted folder (default: download)")
+    parser.add_argument(
+        "--sdist", default=os.environ.get("SB3_SDIST"), help="SB3 sdist archive or extracted folder (default: download)"
+    )
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="download folder of the sdist")
     parser.add_argument("--json", type=Path, help="write the counts and the exit status to this file")
     parser.add_argument("pytest_args", nargs="*", help="extra pytest arguments (after --)")
     args = parser.parse_args()
-    returncode, counts = run(args.original, args.sdist, args.cache, args.pytest_args)
+    try:
+        returncode, counts = run(args.original, args.sdist, args.cache, args.pytest_args)
+    except SdistUnavailable as e:
+        print(f"sdist unavailable: {e}", file=sys.stderr)
+        return 3
     print("summary:", ", ".join(f"{value} {key}" for key, value in counts.items()), f"(exit status {returncode})")
     if args.json is not None:
         args.json.write_text(json.dumps(dict(counts, returncode=returncode)))

@@ -64,14 +64,17 @@ EXCEPTIONS: list[tuple[str, str, Callable[[dict[str, Any]], bool], str, type[Bas
         AttributeError,
         lambda: not ORIGINAL,
     ),
-    (
-        "test_save_load.py",
-        "test_save_load_large_model",
-        lambda p: True,
-        "issue 11 item 2 (the stored policy_kwargs hold single_critic, so load(path, policy_kwargs=...) raises); "
-        "fixed on main by the item-2 change: this entry only applies while the problem is present",
-        ValueError,
-        _stored_policy_kwargs_problem,
+    *(
+        (
+            "test_save_load.py",
+            name,
+            lambda p: p.get("model_class", sb3.TD3) is sb3.TD3,
+            "issue 11 item 2 (the stored policy_kwargs hold single_critic, so load(path, policy_kwargs=...) "
+            "raises); fixed on main by the item-2 change: this entry only applies while the problem is present",
+            ValueError,
+            _stored_policy_kwargs_problem,
+        )
+        for name in ("test_save_load_large_model", "test_save_load_env_cnn")
     ),
     (
         "test_run.py",
@@ -85,18 +88,14 @@ EXCEPTIONS: list[tuple[str, str, Callable[[dict[str, Any]], bool], str, type[Bas
 ]
 
 
-def _is_constant(tensor: th.Tensor) -> bool:
-    return bool(th.all(tensor == tensor.flatten()[0]))
-
-
 def check_td3_feature_extractor_differ(model: Any) -> None:
     """
-    ``test_cnn.py``'s check that the actor's and the critic's target encoders are distinct, for encoders whose
-    initialisation sets some parameters to constants: DrQv2Encoder (DrQ-v2's ``weight_init``) starts with zero
-    biases and LayerNorm weights 1, so two distinct, untrained encoders share those values and SB3's check (every
-    pair must differ) compares two all-zero tensors. Here a pair that holds the same constant in both encoders
-    says nothing and is skipped; every other pair must differ, as in SB3, and at least one pair must be compared
-    (two copies of one encoder, or a shared one, still fail).
+    ``test_cnn.py``'s check that the actor's and the critic's target encoders are distinct, for an encoder
+    initialised as DrQ-v2's ``weight_init``: its biases start at 0 and its LayerNorm at weight 1, bias 0 in every
+    copy, so two distinct encoders hold equal (or, after a few Polyak steps, equal to 1e-5) 1-d parameters, and
+    SB3's check (every pair must differ) compares two all-zero tensors. Here the 1-d parameters must not share
+    memory, and every weight tensor (orthogonal random init) must differ, as in SB3; at least one pair is compared,
+    so a shared or copied encoder still fails.
     """
     compared = 0
     for (key, actor_param), critic_param in zip(
@@ -104,11 +103,12 @@ def check_td3_feature_extractor_differ(model: Any) -> None:
     ):
         if "features_extractor" not in key:
             continue
-        if _is_constant(actor_param) and th.equal(actor_param, critic_param):
+        assert actor_param.data_ptr() != critic_param.data_ptr(), key
+        if actor_param.dim() < 2:
             continue
         assert not th.allclose(actor_param, critic_param), key
         compared += 1
-    assert compared > 0, "no encoder parameter of the actor target differs from the critic target's"
+    assert compared > 0, "no encoder weight of the actor target was compared with the critic target's"
 
 
 #: (file name, module attribute, replacement, reason): helpers of SB3's tests replaced for our classes.
@@ -117,8 +117,8 @@ ADAPTED: list[tuple[str, str, Callable[..., Any], str]] = [
         "test_cnn.py",
         "check_td3_feature_extractor_differ",
         check_td3_feature_extractor_differ,
-        "DrQ-v2's initialisation (zero biases, LayerNorm weights 1) gives two distinct untrained encoders equal "
-        "constant parameters; those pairs are skipped, all others must still differ",
+        "DrQ-v2's initialisation (zero biases, LayerNorm weights 1) gives two distinct encoders equal 1-d "
+        "parameters; those must not share memory, and every weight tensor must still differ",
     ),
 ]
 
