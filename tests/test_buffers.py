@@ -685,7 +685,7 @@ def test_unstacked_images_of_any_channel_count(channels):
     """Images that are not frame stacks (every observation new, as SB3's FakeImageEnv) are stored and sampled
     exactly, whatever their channel count (a channel-count guess used to fail on the first add)."""
     streams = Streams(2, pixels=True, k=1, frame_shape=(channels, 9, 8), seed=channels)
-    buffer = streams.buffer(60, n_envs=2, n_steps=3, frame_stack=None)
+    buffer = streams.buffer(60, n_envs=2, n_steps=3, frame_stack=None, frame_capacity=100)
     assert (buffer.frame_stack, buffer.frame_channels) == (1, channels)
     for _ in range(45):
         streams.step(buffer)
