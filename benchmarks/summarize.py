@@ -119,6 +119,7 @@ def main() -> None:
     runs = load_runs(args.files, dict(item.split("=", 1) for item in args.rename))
     algos = args.only or list(dict.fromkeys(r["algo"] for r in runs))
     runs = [r for r in runs if r["algo"] in algos]
+    algos = [algo for algo in algos if any(r["algo"] == algo for r in runs)]  # an unfinished batch may lack some
     print(summarize(runs, algos))
     ordered = sorted(runs, key=lambda r: (algos.index(r["algo"]), r["seed"]))
     if args.plot:
