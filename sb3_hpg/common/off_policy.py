@@ -97,6 +97,9 @@ class HomomorphicOffPolicyMixin:
     batch_size: int
     logger: Any
 
+    #: probe actions per state of the diagnostics (a grid of 33 for a 1-d action)
+    _n_probe_actions: int = 33
+
     @staticmethod
     def _check_env_spaces(env: Any, verbose: int, algorithm: str) -> Any:
         """
@@ -386,8 +389,6 @@ class HomomorphicOffPolicyMixin:
         logs["g_image_width"].append(action_image_width(image).mean().item())
         logs["g_jacobian_min_singular_value"].append(jacobian_min.mean().item())
         return image
-
-    _n_probe_actions: int = 33
 
     @staticmethod
     def _saturated_fraction(actions: th.Tensor) -> float:
