@@ -154,6 +154,30 @@ def test_the_callers_dicts_are_not_changed(algo, tmp_path):
     assert "use_sde" not in policy_kwargs
 
 
+# ---------------------------------------------------------------------------------------------- item 2
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("single_critic", [False, True])
+def test_load_with_the_policy_kwargs_the_model_was_built_with(algo, single_critic, tmp_path):
+    """SB3's test_save_load_large_model: the stored policy_kwargs are the user's, algorithm options apart."""
+    policy_kwargs = dict(net_arch=[16], homomorphism_net_arch=[16])
+    if single_critic:  # the abstract dimensions must then equal the actual ones (Pendulum: 3-d state, 1-d action)
+        policy_kwargs["abstract_state_dim"] = 3
+    model = tiny(algo, "Pendulum-v1", "MlpPolicy", policy_kwargs=policy_kwargs, single_critic=single_critic)
+    assert model.policy_kwargs == policy_kwargs
+    assert model.policy.single_critic is single_critic
+    model.save(tmp_path / "model")
+    loaded = algo.load(tmp_path / "model", env=model.get_env(), policy_kwargs=dict(policy_kwargs))
+    assert loaded.single_critic is single_critic and loaded.policy.single_critic is single_critic
+    with pytest.raises(ValueError, match="policy kwargs do not equal"):
+        algo.load(tmp_path / "model", policy_kwargs=dict(policy_kwargs, net_arch=[8]))
+    with pytest.raises(ValueError, match="Inconsistent single_critic"):
+        algo(
+            "MlpPolicy", "Pendulum-v1", policy_kwargs=dict(single_critic=not single_critic), single_critic=single_critic
+        )
+
+
 # ---------------------------------------------------------------------------------------------- item 4
 
 
