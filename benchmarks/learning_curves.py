@@ -56,7 +56,7 @@ def algo_spec(
     if name.startswith("hpg_td3") or name == "td3":
         kwargs = dict(SHARED, policy_delay=2, target_noise_clip=0.3)
         if name == "td3":
-            return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), NET
+            return "TD3", dict(kwargs, action_noise=("linear", noise_steps)), dict(NET)
         for token in tokens:
             if token in detach:
                 kwargs["detach_abstract_critic_inputs"] = detach[token]
@@ -64,11 +64,11 @@ def algo_spec(
                 kwargs["action_spread_coef"] = 1.0
             else:
                 raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
-        return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), NET
+        return "HomomorphicTD3", dict(kwargs, exploration_noise_steps=noise_steps), dict(NET)
     if name.startswith("hpg_sac") or name == "sac":
         kwargs = dict(SHARED, ent_coef="auto_0.01", target_update_interval=2)
         if name == "sac":
-            return "SAC", kwargs, NET
+            return "SAC", kwargs, dict(NET)  # a copy: SB3 writes use_sde into the policy_kwargs it is given
         # The temperature learns at the learning rate, as in SB3's SAC (not the authors' 0.1), so that the acting
         # policies differ only by the DHPG parts; the actors update every 2 critic updates (paper), SB3's SAC every one.
         kwargs.update(policy_delay=2, ent_coef_learning_rate=None)

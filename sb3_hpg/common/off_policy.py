@@ -76,12 +76,14 @@ class CriticLosses(NamedTuple):
     abstract_q_values: th.Tensor
 
 
-class HomomorphicOffPolicyMixin:
+class EncodedOffPolicyMixin:
     """
-    What DHPG adds to an SB3 off-policy actor-critic, independent of the actor type: hyper-parameter checks,
-    the replay buffer with 1-step and n-step fields, DrQ augmentation, one encoder pass per batch, the
-    homomorphism losses stepped together with the critic, the abstract-critic loss, value equivalence and
-    logging. Mixed in before SB3's ``TD3`` / ``SAC`` (``class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3)``).
+    The batch path every off-policy algorithm of this package shares (DHPG and the representation-learning
+    baselines): the replay buffer with 1-step and n-step fields, DrQ augmentation (``augment_images``), one
+    online encoder pass and one target-encoder pass per observation batch, the clipped TD loss, Polyak
+    averaging of each online parameter once, and logging of the means of a ``train()`` call. Mixed in before
+    SB3's ``TD3`` / ``SAC``; what an algorithm adds (homomorphism, bisimulation, reconstruction...) comes from
+    a subclass of this mixin.
     """
 
     # Provided by SB3's OffPolicyAlgorithm / the algorithm
@@ -96,9 +98,6 @@ class HomomorphicOffPolicyMixin:
     tau: float
     batch_size: int
     logger: Any
-
-    #: probe actions per state of the diagnostics (a grid of 33 for a 1-d action)
-    _n_probe_actions: int = 33
 
     @staticmethod
     def _check_env_spaces(env: Any, verbose: int, algorithm: str) -> Any:
@@ -130,62 +129,20 @@ class HomomorphicOffPolicyMixin:
             raise ValueError(f"total_timesteps must be an integer >= 0, got {total_timesteps!r}")
         return super().learn(int(total_timesteps), *args, **kwargs)  # type: ignore[misc]
 
-    def _init_homomorphic(
-        self,
-        *,
-        n_steps: int,
-        batch_size: int,
-        tau: float,
-        lax_loss_coef: float,
-        transition_loss_coef: float,
-        reward_loss_coef: float,
-        lax_transition_weight: float | None,
-        augment_images: bool | None,
-        augmentation_pad: int,
-        single_critic: bool,
-        detach_abstract_critic_inputs: bool,
-        diagnostics_interval: int,
-        action_spread_coef: float,
-        action_spread_target: float,
+    def _init_encoded(
+        self, *, n_steps: int, batch_size: int, tau: float, augment_images: bool | None, augmentation_pad: int
     ) -> None:
-        """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
-        if int(diagnostics_interval) != diagnostics_interval or diagnostics_interval < 0:
-            raise ValueError(f"diagnostics_interval must be an integer >= 0 (0: never), got {diagnostics_interval}")
+        """Store and check the batch-path hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
         if int(n_steps) != n_steps or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1 (1 gives plain TD targets), got {n_steps}")
         if batch_size < 2:
-            raise ValueError(f"batch_size must be >= 2 (the lax bisimulation loss compares pairs), got {batch_size}")
+            raise ValueError(f"batch_size must be >= 2, got {batch_size}")
         if not 0.0 <= tau <= 1.0:
             raise ValueError(f"tau must be in [0, 1], got {tau}")
-        for name, value in [
-            ("lax_loss_coef", lax_loss_coef),
-            ("transition_loss_coef", transition_loss_coef),
-            ("reward_loss_coef", reward_loss_coef),
-            ("action_spread_coef", action_spread_coef),
-            ("action_spread_target", action_spread_target),
-        ]:
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
-        if lax_transition_weight is not None and lax_transition_weight < 0:
-            raise ValueError(f"lax_transition_weight must be >= 0, got {lax_transition_weight}")
-        if lax_transition_weight is not None and lax_transition_weight >= 1:
-            warnings.warn(
-                f"lax_transition_weight={lax_transition_weight} >= 1: the lax bisimulation target is no longer a "
-                "contraction and the abstract distances can grow without bound."
-            )
         if augmentation_pad < 0:
             raise ValueError(f"augmentation_pad must be >= 0, got {augmentation_pad}")
-        self.lax_loss_coef = float(lax_loss_coef)
-        self.transition_loss_coef = float(transition_loss_coef)
-        self.reward_loss_coef = float(reward_loss_coef)
-        self.action_spread_coef = float(action_spread_coef)
-        self.action_spread_target = float(action_spread_target)
-        self.lax_transition_weight = lax_transition_weight
         self.augment_images = augment_images
         self.augmentation_pad = int(augmentation_pad)
-        self.single_critic = bool(single_critic)
-        self.detach_abstract_critic_inputs = bool(detach_abstract_critic_inputs)
-        self.diagnostics_interval = int(diagnostics_interval)
         self.policy_kwargs = dict(self.policy_kwargs)  # never mutate the caller's dict
         for key, value in self._algorithm_policy_kwargs().items():
             if self.policy_kwargs.get(key, value) != value:
@@ -200,7 +157,7 @@ class HomomorphicOffPolicyMixin:
         never written into ``self.policy_kwargs``: the saved ``policy_kwargs`` stay the user's, so that
         ``load(path, policy_kwargs=<the same dict>)`` works as in SB3.
         """
-        return dict(single_critic=self.single_critic)
+        return {}
 
     # ------------------------------------------------------------------ setup
 
@@ -212,9 +169,6 @@ class HomomorphicOffPolicyMixin:
             raise ValueError(
                 f"augment_images=True needs image observations (uint8 (C, H, W)), got {self.observation_space}"
             )
-        if self.lax_transition_weight is None:
-            self.lax_transition_weight = self.gamma
-
         if self.replay_buffer_class is None:
             self.replay_buffer_class = NStepFrameStackReplayBuffer
         if not (
@@ -246,23 +200,6 @@ class HomomorphicOffPolicyMixin:
             self.n_steps = n_steps
             self.policy_kwargs = user_policy_kwargs
         self._online_parameters, self._target_parameters = self.policy.target_update_parameters()
-
-    def _create_homomorphic_aliases(self) -> None:
-        self.homomorphism = self.policy.homomorphism
-        self.abstract_critic = self.policy.abstract_critic
-        self.abstract_critic_target = self.policy.abstract_critic_target
-
-    def _homomorphic_optimizers(self) -> list[th.optim.Optimizer]:
-        optimizers = [self.homomorphism.optimizer]
-        if self.abstract_critic.optimizer is not None:
-            optimizers.append(self.abstract_critic.optimizer)
-        return optimizers
-
-    def _homomorphic_state_dicts(self) -> list[str]:
-        names = ["homomorphism.optimizer"]
-        if not self.single_critic:
-            names.append("abstract_critic.optimizer")
-        return names
 
     # ------------------------------------------------------------------ one gradient step, shared parts
 
@@ -302,6 +239,131 @@ class HomomorphicOffPolicyMixin:
             next_features=next_features,
             one_step_next_features=one_step_next_features,
         )
+
+    @staticmethod
+    def _td_loss(current_q_values: tuple[th.Tensor, ...], target_q_values: th.Tensor) -> th.Tensor:
+        return sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)  # type: ignore[return-value]
+
+    @staticmethod
+    def _saturated_fraction(actions: th.Tensor) -> float:
+        """Fraction of action components with |a| > 0.99 (a policy pinned at the bounds of its tanh)."""
+        return (actions.detach().abs() > 0.99).float().mean().item()
+
+    def _polyak_update_targets(self) -> None:
+        with record_function("dhpg/polyak"):
+            polyak_update(self._online_parameters, self._target_parameters, self.tau)
+
+    def _record_train_logs(self, logs: dict[str, list[float]]) -> None:
+        """Record the means of this ``train()`` call; ``last_train_logs`` keeps the latest value of every key."""
+        if not hasattr(self, "last_train_logs"):
+            self.last_train_logs: dict[str, float] = {}
+        for key, values in logs.items():
+            if values:
+                value = float(np.mean(values))
+                self.logger.record(f"train/{key}", value)
+                self.last_train_logs[key] = value
+
+    @staticmethod
+    def _new_logs() -> defaultdict[str, list[float]]:
+        return defaultdict(list)
+
+    def _excluded_encoded_save_params(self) -> list[str]:
+        return ["_online_parameters", "_target_parameters", "last_train_logs"]
+
+
+class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
+    """
+    What DHPG adds to the shared batch path, independent of the actor type: the homomorphism losses stepped
+    together with the critic, the abstract-critic loss, value equivalence, the diagnostics of the learned map
+    and their logging. Mixed in before SB3's ``TD3`` / ``SAC`` (``class HomomorphicTD3(HomomorphicOffPolicyMixin,
+    TD3)``).
+    """
+
+    #: probe actions per state of the diagnostics (a grid of 33 for a 1-d action)
+    _n_probe_actions: int = 33
+
+    def _init_homomorphic(
+        self,
+        *,
+        n_steps: int,
+        batch_size: int,
+        tau: float,
+        lax_loss_coef: float,
+        transition_loss_coef: float,
+        reward_loss_coef: float,
+        lax_transition_weight: float | None,
+        augment_images: bool | None,
+        augmentation_pad: int,
+        single_critic: bool,
+        detach_abstract_critic_inputs: bool,
+        diagnostics_interval: int,
+        action_spread_coef: float,
+        action_spread_target: float,
+    ) -> None:
+        """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
+        if int(diagnostics_interval) != diagnostics_interval or diagnostics_interval < 0:
+            raise ValueError(f"diagnostics_interval must be an integer >= 0 (0: never), got {diagnostics_interval}")
+        if batch_size < 2:
+            raise ValueError(f"batch_size must be >= 2 (the lax bisimulation loss compares pairs), got {batch_size}")
+        for name, value in [
+            ("lax_loss_coef", lax_loss_coef),
+            ("transition_loss_coef", transition_loss_coef),
+            ("reward_loss_coef", reward_loss_coef),
+            ("action_spread_coef", action_spread_coef),
+            ("action_spread_target", action_spread_target),
+        ]:
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        if lax_transition_weight is not None and lax_transition_weight < 0:
+            raise ValueError(f"lax_transition_weight must be >= 0, got {lax_transition_weight}")
+        if lax_transition_weight is not None and lax_transition_weight >= 1:
+            warnings.warn(
+                f"lax_transition_weight={lax_transition_weight} >= 1: the lax bisimulation target is no longer a "
+                "contraction and the abstract distances can grow without bound."
+            )
+        self.lax_loss_coef = float(lax_loss_coef)
+        self.transition_loss_coef = float(transition_loss_coef)
+        self.reward_loss_coef = float(reward_loss_coef)
+        self.action_spread_coef = float(action_spread_coef)
+        self.action_spread_target = float(action_spread_target)
+        self.lax_transition_weight = lax_transition_weight
+        self.single_critic = bool(single_critic)
+        self.detach_abstract_critic_inputs = bool(detach_abstract_critic_inputs)
+        self.diagnostics_interval = int(diagnostics_interval)
+        self._init_encoded(
+            n_steps=n_steps,
+            batch_size=batch_size,
+            tau=tau,
+            augment_images=augment_images,
+            augmentation_pad=augmentation_pad,
+        )
+
+    def _algorithm_policy_kwargs(self) -> dict[str, Any]:
+        return {**super()._algorithm_policy_kwargs(), "single_critic": self.single_critic}
+
+    def _setup_model(self) -> None:
+        if self.lax_transition_weight is None:
+            self.lax_transition_weight = self.gamma
+        super()._setup_model()
+
+    def _create_homomorphic_aliases(self) -> None:
+        self.homomorphism = self.policy.homomorphism
+        self.abstract_critic = self.policy.abstract_critic
+        self.abstract_critic_target = self.policy.abstract_critic_target
+
+    def _homomorphic_optimizers(self) -> list[th.optim.Optimizer]:
+        optimizers = [self.homomorphism.optimizer]
+        if self.abstract_critic.optimizer is not None:
+            optimizers.append(self.abstract_critic.optimizer)
+        return optimizers
+
+    def _homomorphic_state_dicts(self) -> list[str]:
+        names = ["homomorphism.optimizer"]
+        if not self.single_critic:
+            names.append("abstract_critic.optimizer")
+        return names
+
+    # ------------------------------------------------------------------ one gradient step, DHPG parts
 
     def _homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
         """L_lax + L_h on the 1-step transition; returns the parts and their weighted sum."""
@@ -354,10 +416,6 @@ class HomomorphicOffPolicyMixin:
                 optimizer.step()
 
     @staticmethod
-    def _td_loss(current_q_values: tuple[th.Tensor, ...], target_q_values: th.Tensor) -> th.Tensor:
-        return sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)  # type: ignore[return-value]
-
-    @staticmethod
     def _value_equivalence(q_values: th.Tensor, abstract_q_values: th.Tensor) -> tuple[float, float]:
         """
         mean |Q(s, a) - Q_bar(f(s), g(s, a))| on the batch, raw and normalised by the range of Q on the
@@ -390,15 +448,6 @@ class HomomorphicOffPolicyMixin:
         logs["g_jacobian_min_singular_value"].append(jacobian_min.mean().item())
         return image
 
-    @staticmethod
-    def _saturated_fraction(actions: th.Tensor) -> float:
-        """Fraction of action components with |a| > 0.99 (a policy pinned at the bounds of its tanh)."""
-        return (actions.detach().abs() > 0.99).float().mean().item()
-
-    def _polyak_update_targets(self) -> None:
-        with record_function("dhpg/polyak"):
-            polyak_update(self._online_parameters, self._target_parameters, self.tau)
-
     def _log_critic_losses(self, losses: CriticLosses, logs: dict[str, list[float]]) -> None:
         error, normalised_error = self._value_equivalence(losses.q_values, losses.abstract_q_values)
         parts = losses.homomorphism_parts
@@ -413,26 +462,10 @@ class HomomorphicOffPolicyMixin:
         logs["value_equivalence_abs_error"].append(error)
         logs["value_equivalence_error"].append(normalised_error)
 
-    def _record_homomorphic_logs(self, logs: dict[str, list[float]]) -> None:
-        """Record the means of this ``train()`` call; ``last_train_logs`` keeps the latest value of every key."""
-        if not hasattr(self, "last_train_logs"):
-            self.last_train_logs: dict[str, float] = {}
-        for key, values in logs.items():
-            if values:
-                value = float(np.mean(values))
-                self.logger.record(f"train/{key}", value)
-                self.last_train_logs[key] = value
-
-    @staticmethod
-    def _new_logs() -> defaultdict[str, list[float]]:
-        return defaultdict(list)
-
     def _excluded_homomorphic_save_params(self) -> list[str]:
         return [
+            *self._excluded_encoded_save_params(),
             "homomorphism",
             "abstract_critic",
             "abstract_critic_target",
-            "_online_parameters",
-            "_target_parameters",
-            "last_train_logs",
         ]

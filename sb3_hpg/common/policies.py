@@ -29,17 +29,17 @@ def check_observation_space(observation_space: spaces.Space, algorithm: str) -> 
         raise ValueError(f"{algorithm} needs a Box observation space, got {observation_space}")
 
 
-class HomomorphicPolicyMixin:
+class EncodedPolicyMixin:
     """
-    The parts every DHPG policy adds to its SB3 base policy: the MDP homomorphism (f, g, tau_bar, R_bar)
-    with its optimiser, the abstract critic Q_bar with its target, the feature helpers that let the
-    algorithm run each encoder once per batch, and the target-network bookkeeping.
+    What every policy of this package adds to its SB3 base policy so that the algorithm runs each encoder once
+    per batch: the feature helpers, the Q heads on extracted features, the actor's parameters without a shared
+    encoder, and the target-network bookkeeping (each parameter Polyak-averaged once).
 
     Encoder layout (``share_features_extractor=True``, the default): one online encoder E shared by actor
-    and critic and trained by the critic and homomorphism losses; the actor reads its features detached
-    (DrQ-v2 / SAC-AE convention); a Polyak-averaged target encoder serves both target networks.
-    ``share_features_extractor=False`` keeps SB3's meaning: the actor has its own encoder, trained by the
-    actor loss.
+    and critic and trained by the critic (and the algorithm's representation losses); the actor reads its
+    features detached (DrQ-v2 / SAC-AE convention); a Polyak-averaged target encoder serves both target
+    networks. ``share_features_extractor=False`` keeps SB3's meaning: the actor has its own encoder, trained by
+    the actor loss.
     """
 
     # Provided by the SB3 base policy
@@ -52,6 +52,70 @@ class HomomorphicPolicyMixin:
     optimizer_kwargs: dict[str, Any]
     share_features_extractor: bool
     device: th.device
+
+    def _make_optimizer(self, parameters: list[nn.Parameter], lr_schedule: Schedule) -> th.optim.Optimizer:
+        return self.optimizer_class(parameters, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    # ------------------------------------------------------------------ features
+
+    def critic_features(self, observations: th.Tensor) -> th.Tensor:
+        """s = E(o) through the critic's (online) encoder, with gradient."""
+        return self.critic.extract_features(observations, self.critic.features_extractor)
+
+    def critic_target_features(self, observations: th.Tensor) -> th.Tensor:
+        """s = E_targ(o) through the target encoder (call under ``th.no_grad()``)."""
+        return self.critic_target.extract_features(observations, self.critic_target.features_extractor)
+
+    def actor_features(self, observations: th.Tensor, critic_features: th.Tensor) -> th.Tensor:
+        """The actor's input: the critic's features detached (shared encoder) or its own encoder's output."""
+        if self.share_features_extractor:
+            return critic_features.detach()
+        return self.actor.extract_features(observations, self.actor.features_extractor)
+
+    def actor_target_features(self, observations: th.Tensor, critic_target_features: th.Tensor) -> th.Tensor:
+        """The target actor's input (shared target encoder, or the target actor's own encoder)."""
+        if self.share_features_extractor:
+            return critic_target_features
+        return self.actor_target.extract_features(observations, self.actor_target.features_extractor)  # type: ignore[attr-defined]
+
+    @staticmethod
+    def q_values(critic: nn.Module, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        """All Q heads of an SB3 ``ContinuousCritic`` on already extracted features."""
+        q_input = th.cat([features, actions], dim=1)
+        return tuple(q_net(q_input) for q_net in critic.q_networks)
+
+    # ------------------------------------------------------------------ bookkeeping
+
+    def actor_parameters(self) -> list[nn.Parameter]:
+        """What the actor optimiser steps: the actor without the shared (critic-trained) encoder."""
+        if self.share_features_extractor:
+            shared = set(self.actor.features_extractor.parameters())
+            return [param for param in self.actor.parameters() if param not in shared]
+        return list(self.actor.parameters())
+
+    def target_network_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        """(online, target) module pairs that Polyak averaging keeps in step; subclasses extend it."""
+        return [(self.critic, self.critic_target)]
+
+    def target_update_parameters(self) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
+        """
+        Online and target parameters for ``polyak_update``, each parameter once: a shared encoder (or the
+        Q networks shared by ``single_critic=True``) is averaged once per update, not once per owner
+        (SB3's shared TD3 encoder is averaged twice, i.e. with 2 * tau).
+        """
+        pairs = self.target_network_pairs()
+        online = unique_parameters(*(online for online, _ in pairs))
+        target = unique_parameters(*(target for _, target in pairs))
+        if len(online) != len(target) or any(o.shape != t.shape for o, t in zip(online, target, strict=True)):
+            raise RuntimeError("The online and target networks do not have the same structure")
+        return online, target
+
+
+class HomomorphicPolicyMixin(EncodedPolicyMixin):
+    """
+    The parts every DHPG policy adds: the MDP homomorphism (f, g, tau_bar, R_bar) with its optimiser and the
+    abstract critic Q_bar with its target (encoder layout: ``EncodedPolicyMixin``).
+    """
 
     homomorphism: MDPHomomorphism
     abstract_critic: AbstractCritic
@@ -93,9 +157,6 @@ class HomomorphicPolicyMixin:
             single_critic=self.single_critic,
             true_homomorphism=self.true_homomorphism,
         )
-
-    def _make_optimizer(self, parameters: list[nn.Parameter], lr_schedule: Schedule) -> th.optim.Optimizer:
-        return self.optimizer_class(parameters, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def _build_abstract_mdp(
         self, lr_schedule: Schedule, features_dim: int, critic_net_arch: list[int], n_critics: int
@@ -139,56 +200,5 @@ class HomomorphicPolicyMixin:
             self.abstract_critic.optimizer = self._make_optimizer(list(self.abstract_critic.parameters()), lr_schedule)
         self.abstract_critic_target.train(False)
 
-    # ------------------------------------------------------------------ features
-
-    def critic_features(self, observations: th.Tensor) -> th.Tensor:
-        """s = E(o) through the critic's (online) encoder, with gradient."""
-        return self.critic.extract_features(observations, self.critic.features_extractor)
-
-    def critic_target_features(self, observations: th.Tensor) -> th.Tensor:
-        """s = E_targ(o) through the target encoder (call under ``th.no_grad()``)."""
-        return self.critic_target.extract_features(observations, self.critic_target.features_extractor)
-
-    def actor_features(self, observations: th.Tensor, critic_features: th.Tensor) -> th.Tensor:
-        """The actor's input: the critic's features detached (shared encoder) or its own encoder's output."""
-        if self.share_features_extractor:
-            return critic_features.detach()
-        return self.actor.extract_features(observations, self.actor.features_extractor)
-
-    def actor_target_features(self, observations: th.Tensor, critic_target_features: th.Tensor) -> th.Tensor:
-        """The target actor's input (shared target encoder, or the target actor's own encoder)."""
-        if self.share_features_extractor:
-            return critic_target_features
-        return self.actor_target.extract_features(observations, self.actor_target.features_extractor)  # type: ignore[attr-defined]
-
-    @staticmethod
-    def q_values(critic: nn.Module, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
-        """All Q heads of an SB3 ``ContinuousCritic`` on already extracted features."""
-        q_input = th.cat([features, actions], dim=1)
-        return tuple(q_net(q_input) for q_net in critic.q_networks)
-
-    # ------------------------------------------------------------------ bookkeeping
-
-    def actor_parameters(self) -> list[nn.Parameter]:
-        """What the actor optimiser steps: the actor without the shared (critic-trained) encoder."""
-        if self.share_features_extractor:
-            shared = set(self.actor.features_extractor.parameters())
-            return [param for param in self.actor.parameters() if param not in shared]
-        return list(self.actor.parameters())
-
     def target_network_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
-        """(online, target) module pairs that Polyak averaging keeps in step; subclasses extend it."""
-        return [(self.critic, self.critic_target), (self.abstract_critic, self.abstract_critic_target)]
-
-    def target_update_parameters(self) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
-        """
-        Online and target parameters for ``polyak_update``, each parameter once: a shared encoder (or the
-        Q networks shared by ``single_critic=True``) is averaged once per update, not once per owner
-        (SB3's shared TD3 encoder is averaged twice, i.e. with 2 * tau).
-        """
-        pairs = self.target_network_pairs()
-        online = unique_parameters(*(online for online, _ in pairs))
-        target = unique_parameters(*(target for _, target in pairs))
-        if len(online) != len(target) or any(o.shape != t.shape for o, t in zip(online, target, strict=True)):
-            raise RuntimeError("The online and target networks do not have the same structure")
-        return online, target
+        return [*super().target_network_pairs(), (self.abstract_critic, self.abstract_critic_target)]

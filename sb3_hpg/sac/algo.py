@@ -406,7 +406,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self._record_homomorphic_logs(logs)
+        self._record_train_logs(logs)
 
     def _critic_losses(self, batch: EncodedBatch) -> CriticLosses:
         """

@@ -239,7 +239,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self._record_homomorphic_logs(logs)
+        self._record_train_logs(logs)
         noise_std = self._exploration_noise_std()
         if noise_std is not None:
             self.logger.record("train/exploration_noise_std", noise_std)
