@@ -1,15 +1,18 @@
 """
-Seconds per gradient step of HomomorphicTD3 vs SB3 TD3 and HomomorphicSAC vs SB3 SAC, given the same
-encoder class (``DrQv2Encoder``), batch 256, 9x84x84 pixel observations (DMC cartpole swingup frames),
-measured side by side in one run; plus a per-part breakdown of the DHPG update (torch profiler labels).
+Seconds per gradient step of HomomorphicTD3 vs SB3 TD3 and HomomorphicSAC vs SB3 SAC, pixels and states, DHPG in
+fp32 and in bf16 (``mixed_precision="bf16"``), SB3's algorithms in fp32 as they ship, given the same encoder class
+(``DrQv2Encoder``) on pixels; batch 256; every model of a comparison timed alternately in one process; plus the
+per-part breakdown of the DHPG update (torch profiler labels) and, for pixels, the memory of each model.
 
-    python benchmarks/bench_update_speed.py                 # both algorithms, paper settings
-    python benchmarks/bench_update_speed.py --batch-size 32 --steps 2 --repeats 1   # quick check
+    python benchmarks/bench_update_speed.py                     # pixels and states, both algorithms, fp32 + bf16
+    python benchmarks/bench_update_speed.py --obs states --threads 1       # the state-task overhead
+    python benchmarks/bench_update_speed.py --batch-size 32 --steps 2 --repeats 1 --no-memory   # quick check
 
-SB3's baselines use their defaults with the same encoder: ``share_features_extractor=False`` (TD3: actor,
-actor target, critic and critic target each have an encoder; SAC: actor, critic, critic target) and
-``NStepReplayBuffer`` (n = 3). The DHPG update also does the DrQ augmentation, the 1-step next
-observations, the homomorphism losses, the abstract critic and the HPG / lifting terms.
+Pixels: 9x84x84 frames of DMC cartpole swingup. States: ``DMC-cartpole-swingup-v0`` (5-d), actor and critic
+[256, 256] for every algorithm. SB3's baselines use their defaults with the same encoder:
+``share_features_extractor=False`` (TD3: actor, actor target, critic and critic target each have an encoder; SAC:
+actor, critic, critic target) and ``NStepReplayBuffer`` (n = 3). The DHPG update also does the DrQ augmentation
+(pixels), the 1-step next observations, the homomorphism losses, the abstract critic and the HPG terms.
 """
 
 import argparse
@@ -26,32 +29,51 @@ from torch.profiler import ProfilerActivity, profile
 import hpg_envs  # noqa: F401
 from sb3_hpg import DrQv2Encoder, HomomorphicSAC, HomomorphicTD3
 
-ENV_ID = "DMC-cartpole-swingup-pixels-v0"
+ENV_IDS = {"pixels": "DMC-cartpole-swingup-pixels-v0", "states": "DMC-cartpole-swingup-v0"}
+ENV_ID = ENV_IDS["pixels"]
+#: each comparison: the DHPG algorithm (timed in fp32 and bf16) and its SB3 baseline (fp32)
+PAIRS = {"td3": ("HomomorphicTD3", "TD3"), "sac": ("HomomorphicSAC", "SAC")}
 
 
-def build(name: str, env, batch_size: int, buffer_size: int):
-    encoder = dict(features_extractor_class=DrQv2Encoder)
-    common = dict(batch_size=batch_size, buffer_size=buffer_size, learning_starts=10**9, n_steps=3, seed=0, verbose=0)
-    if name == "HomomorphicTD3":
-        return HomomorphicTD3("CnnPolicy", env, **common)
-    if name == "TD3":
-        return TD3("CnnPolicy", env, policy_kwargs=encoder, policy_delay=2, **common)
-    if name == "HomomorphicSAC":
-        return HomomorphicSAC("CnnPolicy", env, **common)
-    if name == "SAC":
-        return SAC("CnnPolicy", env, policy_kwargs=encoder, **common)
+def build(name: str, env, batch_size: int, buffer_size: int, obs: str = "pixels", device: str = "cpu"):
+    """``name``: an algorithm of ``PAIRS``, DHPG ones optionally followed by ``" bf16"``."""
+    algo, _, precision = name.partition(" ")
+    policy = "CnnPolicy" if obs == "pixels" else "MlpPolicy"
+    policy_kwargs = dict(features_extractor_class=DrQv2Encoder) if obs == "pixels" else dict(net_arch=[256, 256])
+    common = dict(
+        batch_size=batch_size, buffer_size=buffer_size, learning_starts=10**9, n_steps=3, seed=0, verbose=0, device=device
+    )
+    dhpg_kwargs = dict(common, mixed_precision=precision or None)
+    if obs == "states":
+        dhpg_kwargs["policy_kwargs"] = dict(net_arch=[256, 256])
+    if algo == "HomomorphicTD3":
+        return HomomorphicTD3(policy, env, **dhpg_kwargs)
+    if algo == "TD3":
+        return TD3(policy, env, policy_kwargs=policy_kwargs, policy_delay=2, **common)
+    if algo == "HomomorphicSAC":
+        return HomomorphicSAC(policy, env, **dhpg_kwargs)
+    if algo == "SAC":
+        return SAC(policy, env, policy_kwargs=policy_kwargs, **common)
     raise ValueError(name)
 
 
+def synchronize(device: th.device) -> None:
+    if device.type == "cuda":
+        th.cuda.synchronize(device)
+
+
 def seconds_per_step(model, steps: int, batch_size: int) -> float:
+    synchronize(model.device)
     start = time.perf_counter()
     model.train(gradient_steps=steps, batch_size=batch_size)
+    synchronize(model.device)
     return (time.perf_counter() - start) / steps
 
 
 def breakdown(model, steps: int, batch_size: int) -> dict[str, float]:
     """Inclusive CPU seconds per gradient step of each ``dhpg/*`` label (nested labels overlap)."""
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if model.device.type == "cuda" else [])
+    with profile(activities=activities) as prof:
         model.train(gradient_steps=steps, batch_size=batch_size)
     totals: dict[str, float] = defaultdict(float)
     for event in prof.key_averages():
@@ -76,7 +98,7 @@ def peak_memory(job: tuple[str, int, int, int]) -> dict[str, float]:
     env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
     env.reset()
     before_model = process.memory_info().rss
-    model = build(name, env, batch_size, buffer_size=fill + 10)
+    model = build(name, env, batch_size, buffer_size=fill + 10, obs="pixels")
     model.learn(fill)
     baseline = process.memory_info().rss
     peak = baseline
@@ -97,71 +119,85 @@ def peak_memory(job: tuple[str, int, int, int]) -> dict[str, float]:
     return dict(model_and_buffer_mib=(baseline - before_model) / mib, update_peak_extra_mib=(peak - baseline) / mib)
 
 
+def compare(obs: str, algo: str, precisions: list[str], args: argparse.Namespace) -> dict:
+    """Time the DHPG model in each precision and the SB3 baseline alternately; profile the DHPG models."""
+    env_kwargs = dict(render_quality="fastest") if obs == "pixels" else None
+    env = make_vec_env(ENV_IDS[obs], n_envs=1, seed=0, env_kwargs=env_kwargs)
+    dhpg, baseline = PAIRS[algo]
+    names = [dhpg if p == "fp32" else f"{dhpg} {p}" for p in precisions] + [baseline]
+    models = {name: build(name, env, args.batch_size, args.fill + 10, obs, args.device) for name in names}
+    for model in models.values():
+        model.learn(args.fill)  # uniformly random actions: learning_starts is never reached
+        model.train(gradient_steps=1, batch_size=args.batch_size)  # warm-up
+    steps = args.steps if obs == "pixels" else args.state_steps
+    timings: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(args.repeats):
+        for name, model in models.items():  # alternate, so drift in machine load hits all alike
+            timings[name].append(seconds_per_step(model, steps, args.batch_size))
+    medians = {name: statistics.median(values) for name, values in timings.items()}
+    result = dict(
+        env=ENV_IDS[obs],
+        seconds_per_step=medians,
+        all_timings=timings,
+        ratio_to_baseline={name: medians[name] / medians[baseline] for name in models},
+        dhpg_breakdown_inclusive={
+            name: breakdown(models[name], max(2, steps // 2), args.batch_size) for name in names[:-1]
+        },
+        encoders={
+            name: sum(isinstance(m, DrQv2Encoder) for m in model.policy.modules()) for name, model in models.items()
+        },
+    )
+    print(f"\n{obs}: {dhpg} vs {baseline}, batch {args.batch_size}, {th.get_num_threads()} thread(s):")
+    for name in models:
+        print(
+            f"  {name:>20}: {medians[name] * 1000:8.1f} ms / gradient step  "
+            f"(x{result['ratio_to_baseline'][name]:.2f} {baseline})"
+        )
+    for name, parts in result["dhpg_breakdown_inclusive"].items():
+        print(f"  {name} breakdown (inclusive ms / step, profiler on):")
+        for key, value in parts.items():
+            print(f"    {key:>26}: {value * 1000:8.2f}")
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["td3", "sac"], choices=["td3", "sac"])
+    parser.add_argument("--obs", nargs="+", default=["pixels", "states"], choices=["pixels", "states"])
+    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--steps", type=int, default=6, help="gradient steps per timing")
+    parser.add_argument("--steps", type=int, default=6, help="pixel gradient steps per timing")
+    parser.add_argument("--state-steps", type=int, default=50, help="state gradient steps per timing")
     parser.add_argument("--repeats", type=int, default=3, help="alternating timings per model")
     parser.add_argument("--fill", type=int, default=1000, help="transitions collected before timing")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (the memory measurement is CPU RSS: off on cuda)")
     parser.add_argument("--out", default="update_speed.json")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory measurement (one process per model)")
-    parser.add_argument("--no-speed", action="store_true", help="only the memory measurement")
     args = parser.parse_args()
+    if args.threads:
+        th.set_num_threads(args.threads)
 
-    env = make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality="fastest"))
     print(f"machine: {machine()}")
-    results: dict = dict(
-        machine=machine(), env=ENV_ID, batch_size=args.batch_size, steps=args.steps, repeats=args.repeats
-    )
-    pairs = {"td3": ("HomomorphicTD3", "TD3"), "sac": ("HomomorphicSAC", "SAC")}
-    for algo in args.algos:
-        results[algo] = {}
-        if not args.no_speed:
-            models = {name: build(name, env, args.batch_size, buffer_size=args.fill + 10) for name in pairs[algo]}
-            for model in models.values():
-                model.learn(args.fill)  # uniformly random actions: learning_starts is never reached
-                model.train(gradient_steps=1, batch_size=args.batch_size)  # warm-up
-            timings: dict[str, list[float]] = {name: [] for name in models}
-            for _ in range(args.repeats):
-                for name, model in models.items():  # alternate, so drift in machine load hits both
-                    timings[name].append(seconds_per_step(model, args.steps, args.batch_size))
-            dhpg, baseline = pairs[algo]
-            medians = {name: statistics.median(values) for name, values in timings.items()}
-            parts = breakdown(models[dhpg], max(2, args.steps // 2), args.batch_size)
-            results[algo].update(
-                seconds_per_step=medians,
-                all_timings=timings,
-                ratio=medians[dhpg] / medians[baseline],
-                dhpg_breakdown_inclusive=parts,
-                encoders={
-                    name: sum(isinstance(m, DrQv2Encoder) for m in model.policy.modules())
-                    for name, model in models.items()
-                },
-            )
-            print(f"\n{dhpg} vs {baseline}, batch {args.batch_size}, 9x84x84:")
-            for name in models:
-                print(
-                    f"  {name:>15}: {medians[name]:.3f} s / gradient step  (encoders: {results[algo]['encoders'][name]})"
-                )
-            print(f"  ratio {dhpg}/{baseline}: {results[algo]['ratio']:.2f}")
-            print("  DHPG breakdown (inclusive s / step, profiler on):")
-            for key, value in parts.items():
-                print(f"    {key:>26}: {value:.4f}")
-            del models
-        if not args.no_memory:
-            import multiprocessing as mp
+    results: dict = dict(machine=machine(), batch_size=args.batch_size, repeats=args.repeats)
+    for obs in args.obs:
+        results[obs] = {algo: compare(obs, algo, args.precisions, args) for algo in args.algos}
+    if not args.no_memory and "pixels" in args.obs and args.device == "cpu":
+        import multiprocessing as mp
 
+        for algo in args.algos:
+            dhpg, baseline = PAIRS[algo]
+            names = [dhpg if p == "fp32" else f"{dhpg} {p}" for p in args.precisions] + [baseline]
             with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
                 memory = {
                     name: pool.apply(peak_memory, ((name, args.batch_size, args.fill, th.get_num_threads()),))
-                    for name in pairs[algo]
+                    for name in names
                 }
-            results[algo]["memory_mib"] = memory
-            print(f"  memory (fresh process each; {args.fill}-transition buffer):")
+            results["pixels"][algo]["memory_mib"] = memory
+            print(f"  pixels memory (fresh process each; {args.fill}-transition buffer):")
             for name, values in memory.items():
                 print(
-                    f"    {name:>15}: model + buffer {values['model_and_buffer_mib']:.0f} MiB, "
+                    f"    {name:>20}: model + buffer {values['model_and_buffer_mib']:.0f} MiB, "
                     f"update peak +{values['update_peak_extra_mib']:.0f} MiB"
                 )
     path = write_json(args.out, results)

@@ -13,13 +13,17 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def machine() -> dict[str, str | int]:
-    """CPU model, cores, memory, torch version and threads of this machine."""
+    """CPU model (with its bf16 / AVX-512 flags), cores, memory, torch version and threads of this machine."""
     cpu = platform.processor() or "unknown"
+    flags: list[str] = []
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith("model name") and cpu in ("unknown", platform.processor()):
                 cpu = line.split(":", 1)[1].strip()
-                break
+            if line.startswith("flags") and not flags:
+                flags = sorted(
+                    f for f in line.split(":", 1)[1].split() if "bf16" in f or f.startswith(("amx", "avx512f"))
+                )
     except OSError:
         pass
     memory_gib = 0.0
@@ -35,6 +39,8 @@ def machine() -> dict[str, str | int]:
         ).stdout.strip()
     return dict(
         cpu=cpu,
+        cpu_flags=" ".join(flags),
+        cuda=th.cuda.get_device_name(0) if th.cuda.is_available() else "",
         cores=os.cpu_count() or 0,
         memory_gib=memory_gib,
         torch=th.__version__,

@@ -68,7 +68,7 @@ class GaussianTransitionModel(nn.Module):
         """
         :return: mean and standard deviation of the next abstract state, each ``(batch, abstract_state_dim)``
         """
-        mean, raw_log_std = self.net(th.cat([abstract_states, abstract_actions], dim=1)).chunk(2, dim=1)
+        mean, raw_log_std = self.net(th.cat([abstract_states, abstract_actions], dim=1)).float().chunk(2, dim=1)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (th.tanh(raw_log_std) + 1.0)
         return mean, log_std.exp()
 
@@ -191,12 +191,12 @@ class MDPHomomorphism(nn.Module):
         self.reward_model = create_mlp_module(abstract_state_dim, 1, net_arch, activation_fn)
 
     def encode_state(self, states: th.Tensor) -> th.Tensor:
-        """s_bar = f(s)."""
-        return self.state_encoder(states)
+        """s_bar = f(s) (fp32, under bf16 autocast too)."""
+        return self.state_encoder(states).float()
 
     def encode_action(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """a_bar = g(s, a)."""
-        return self.action_encoder(th.cat([states, actions], dim=-1))
+        """a_bar = g(s, a) (fp32, under bf16 autocast too)."""
+        return self.action_encoder(th.cat([states, actions.to(states.dtype)], dim=-1)).float()
 
     def forward(self, states: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """:return: (f(s), g(s, a))"""
@@ -269,7 +269,7 @@ class MDPHomomorphism(nn.Module):
 
         # Reward term: R_bar on a sample of the predicted next abstract state.
         predicted_next_abstract_states = mean + std * th.randn_like(std)
-        reward_loss = (self.reward_model(predicted_next_abstract_states) - rewards).pow(2).mean()
+        reward_loss = (self.reward_model(predicted_next_abstract_states).float() - rewards).pow(2).mean()
         return HomomorphismLosses(lax_loss, transition_loss, reward_loss, abstract_states, abstract_actions)
 
 

@@ -1,5 +1,6 @@
 """Training machinery shared by HomomorphicTD3 and HomomorphicSAC (mixed into SB3's TD3 / SAC)."""
 
+import contextlib
 import warnings
 from collections import defaultdict
 from typing import Any, NamedTuple
@@ -23,6 +24,7 @@ from sb3_hpg.common.homomorphism import (
     action_probe_points,
 )
 from sb3_hpg.common.policies import check_observation_space
+from sb3_hpg.common.precision import MIXED_PRECISION_MODES, autocast, check_mixed_precision
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
 
 
@@ -130,9 +132,19 @@ class EncodedOffPolicyMixin:
         return super().learn(int(total_timesteps), *args, **kwargs)  # type: ignore[misc]
 
     def _init_encoded(
-        self, *, n_steps: int, batch_size: int, tau: float, augment_images: bool | None, augmentation_pad: int
+        self,
+        *,
+        n_steps: int,
+        batch_size: int,
+        tau: float,
+        augment_images: bool | None,
+        augmentation_pad: int,
+        mixed_precision: str | None = None,
     ) -> None:
         """Store and check the batch-path hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
+        if mixed_precision not in MIXED_PRECISION_MODES:
+            raise ValueError(f"mixed_precision must be one of {MIXED_PRECISION_MODES}, got {mixed_precision!r}")
+        self.mixed_precision = mixed_precision
         if int(n_steps) != n_steps or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1 (1 gives plain TD targets), got {n_steps}")
         if batch_size < 2:
@@ -200,6 +212,12 @@ class EncodedOffPolicyMixin:
             self.n_steps = n_steps
             self.policy_kwargs = user_policy_kwargs
         self._online_parameters, self._target_parameters = self.policy.target_update_parameters()
+        check_mixed_precision(self.mixed_precision, self.device)  # type: ignore[attr-defined]
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        """The forward passes of a gradient step run in this context: bf16 autocast or fp32 (``mixed_precision``).
+        Weights, gradients, optimiser state, Polyak averages and the losses stay fp32."""
+        return autocast(getattr(self, "mixed_precision", None), self.device)  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ one gradient step, shared parts
 
@@ -217,14 +235,20 @@ class EncodedOffPolicyMixin:
                 one_step_next_observations = (
                     next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
                 )
+        if self.mixed_precision is not None and observations.dim() == 4:
+            # NHWC: oneDNN's bf16 convolutions are fastest on it (values and results unchanged)
+            observations, next_observations, one_step_next_observations = (
+                x.contiguous(memory_format=th.channels_last)
+                for x in (observations, next_observations, one_step_next_observations)
+            )
         # Target passes first and one batch at a time: their activations are freed before the online pass
         # builds the graph that the backward keeps (lower peak memory, same compute).
-        with th.no_grad(), record_function("dhpg/target_encoder_forward"):
+        with th.no_grad(), record_function("dhpg/target_encoder_forward"), self._autocast():
             next_features = self.policy.critic_target_features(next_observations)
             one_step_next_features = (
                 next_features if same_next else self.policy.critic_target_features(one_step_next_observations)
             )
-        with record_function("dhpg/encoder_forward"):
+        with record_function("dhpg/encoder_forward"), self._autocast():
             features = self.policy.critic_features(observations)
         return EncodedBatch(
             observations=observations,
@@ -299,6 +323,7 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
         diagnostics_interval: int,
         action_spread_coef: float,
         action_spread_target: float,
+        mixed_precision: str | None = None,
     ) -> None:
         """Store and check the DHPG hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
         if int(diagnostics_interval) != diagnostics_interval or diagnostics_interval < 0:
@@ -336,6 +361,7 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
             tau=tau,
             augment_images=augment_images,
             augmentation_pad=augmentation_pad,
+            mixed_precision=mixed_precision,
         )
 
     def _algorithm_policy_kwargs(self) -> dict[str, Any]:

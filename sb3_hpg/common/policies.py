@@ -81,8 +81,8 @@ class EncodedPolicyMixin:
     @staticmethod
     def q_values(critic: nn.Module, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """All Q heads of an SB3 ``ContinuousCritic`` on already extracted features."""
-        q_input = th.cat([features, actions], dim=1)
-        return tuple(q_net(q_input) for q_net in critic.q_networks)
+        q_input = th.cat([features, actions.to(features.dtype)], dim=1)
+        return tuple(q_net(q_input).float() for q_net in critic.q_networks)  # fp32 under bf16 autocast too
 
     # ------------------------------------------------------------------ bookkeeping
 

@@ -175,8 +175,8 @@ class AbstractCritic(nn.Module):
 
     def forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> tuple[th.Tensor, ...]:
         q_input = th.cat([abstract_states, abstract_actions], dim=1)
-        return tuple(q_net(q_input) for q_net in self.q_networks)
+        return tuple(q_net(q_input).float() for q_net in self.q_networks)  # fp32 under bf16 autocast too
 
     def q1_forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> th.Tensor:
         """Q_bar of the first network only (the deterministic HPG term)."""
-        return self.q_networks[0](th.cat([abstract_states, abstract_actions], dim=1))
+        return self.q_networks[0](th.cat([abstract_states, abstract_actions], dim=1)).float()

@@ -11,6 +11,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, polyak_update, update_learning_rate
+from stable_baselines3.sac.policies import Actor
 from torch.profiler import record_function
 
 from sb3_hpg.common.homomorphism import fraction_outside_image, gradient_norm_ratio
@@ -121,6 +122,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     :param lax_transition_weight: alpha of the lax bisimulation target (default: ``gamma``)
     :param augment_images: DrQ random-shift augmentation; default on for image observations
     :param augmentation_pad: maximal shift in pixels
+    :param mixed_precision: ``None`` (fp32, default) or ``"bf16"``: the forward passes of every gradient step
+        (encoder and MLPs) under ``torch.autocast`` in bfloat16, image batches channels-last; weights, gradients,
+        optimiser state, Polyak averages, losses and saved weights stay fp32, and acting stays fp32. Needs bf16
+        hardware (a CPU with AMX-BF16 / AVX512-BF16, a CUDA GPU of compute capability >= 8.0): elsewhere a
+        ``ValueError`` says what was detected
     :param diagnostics_interval: every this many gradient steps, log the diagnostics of the learned map and of
         the policies (``train/g_image_width``, ``train/g_jacobian_min_singular_value``,
         ``train/saturated_action_fraction``, ``train/abstract_policy_outside_image`` (``"separate"``),
@@ -181,6 +187,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         augment_images: bool | None = None,
         augmentation_pad: int = 4,
         diagnostics_interval: int = 100,
+        mixed_precision: str | None = None,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
@@ -281,6 +288,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             single_critic=single_critic,
             detach_abstract_critic_inputs=detach_abstract_critic_inputs,
             diagnostics_interval=diagnostics_interval,
+            mixed_precision=mixed_precision,
             action_spread_coef=action_spread_coef,
             action_spread_target=action_spread_target,
         )
@@ -390,7 +398,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self._sample_encoded_batch(batch_size)
-            with record_function("dhpg/critic_losses"):
+            with record_function("dhpg/critic_losses"), self._autocast():
                 losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
@@ -434,8 +442,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
                 next_abstract_actions = self.homomorphism.encode_action(batch.next_features, next_actions)
                 next_abstract_entropy_bonus = -self._ent_coef() * next_log_prob
             else:
-                next_abstract_actions, next_abstract_log_prob = self.abstract_actor_target.action_log_prob(
-                    next_abstract_states
+                next_abstract_actions, next_abstract_log_prob = self._abstract_action_log_prob(
+                    self.abstract_actor_target, next_abstract_states
                 )
                 next_abstract_entropy_bonus = -self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
             next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
@@ -453,6 +461,12 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             q_values=current_q_values[0],
             abstract_q_values=current_abstract_q[0],
         )
+
+    @staticmethod
+    def _abstract_action_log_prob(abstract_actor: Actor, abstract_states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """a_bar ~ pi_bar(. | s_bar) (reparameterised) and its log-probability, from the Gaussian in fp32."""
+        mean, log_std = actor_distribution_from_features(abstract_actor, abstract_states)
+        return abstract_actor.action_dist.log_prob_from_params(mean, log_std)
 
     def _lifting_loss(self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor) -> th.Tensor:
         """
@@ -510,7 +524,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
             losses["hpg_loss"] = -abstract_q_pi.min(dim=1, keepdim=True)[0].mean()
             abstract_side = losses["hpg_loss"]
         else:
-            abstract_actions_pi, abstract_log_prob = self.abstract_actor.action_log_prob(abstract_states)
+            abstract_actions_pi, abstract_log_prob = self._abstract_action_log_prob(
+                self.abstract_actor, abstract_states
+            )
             abstract_log_prob = abstract_log_prob.reshape(-1, 1)
             abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1)
             abstract_q_pi = abstract_q_pi.min(dim=1, keepdim=True)[0]
@@ -553,7 +569,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         self, batch: EncodedBatch, logs: dict[str, list[float]], g_image: th.Tensor | None = None
     ) -> None:
         """One step of the actor(s) (SAC + the abstract side's losses) and of the temperatures."""
-        losses = self._actor_losses(batch, g_image=g_image)
+        with self._autocast():
+            losses = self._actor_losses(batch, g_image=g_image)
         temperature_loss = sum(losses[key] for key in ["ent_coef_loss", "abstract_ent_coef_loss"] if key in losses)
         optimizers = [*self._actor_optimizers(), *self._temperature_optimizers()]
         for optimizer in optimizers:

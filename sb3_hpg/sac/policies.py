@@ -18,7 +18,8 @@ from sb3_hpg.common.torch_layers import DrQv2Encoder
 def actor_distribution_from_features(actor: Actor, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """Mean and log-SD of the (pre-tanh) Gaussian of an SB3 SAC ``Actor`` on already extracted features."""
     latent_pi = actor.latent_pi(features)
-    return actor.mu(latent_pi), th.clamp(actor.log_std(latent_pi), LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
+    mean, log_std = actor.mu(latent_pi).float(), actor.log_std(latent_pi).float()  # type: ignore[operator]
+    return mean, th.clamp(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
 
 def sample_squashed(mean: th.Tensor, log_std: th.Tensor, n_samples: int) -> th.Tensor:

@@ -88,6 +88,11 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
     :param exploration_noise_initial: initial SD of the default exploration noise
     :param exploration_noise_final: final SD of the default exploration noise
     :param exploration_noise_steps: length of the linear SD schedule, in steps of each environment
+    :param mixed_precision: ``None`` (fp32, default) or ``"bf16"``: the forward passes of every gradient step
+        (encoder and MLPs) under ``torch.autocast`` in bfloat16, image batches channels-last; weights, gradients,
+        optimiser state, Polyak averages, losses and saved weights stay fp32, and acting stays fp32. Needs bf16
+        hardware (a CPU with AMX-BF16 / AVX512-BF16, a CUDA GPU of compute capability >= 8.0): elsewhere a
+        ``ValueError`` says what was detected
     :param diagnostics_interval: every this many gradient steps, log the diagnostics of the learned map
         (``train/g_image_width``, ``train/g_jacobian_min_singular_value``, ``train/saturated_action_fraction``,
         ``train/actor_grad_ratio`` and ``train/actor_grad_cosine`` of the HPG against the DPG gradient); 0: never
@@ -139,6 +144,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         exploration_noise_final: float = 0.1,
         exploration_noise_steps: int = 100_000,
         diagnostics_interval: int = 100,
+        mixed_precision: str | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -195,6 +201,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             single_critic=single_critic,
             detach_abstract_critic_inputs=detach_abstract_critic_inputs,
             diagnostics_interval=diagnostics_interval,
+            mixed_precision=mixed_precision,
             action_spread_coef=action_spread_coef,
             action_spread_target=action_spread_target,
         )
@@ -222,7 +229,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self._sample_encoded_batch(batch_size)
-            with record_function("dhpg/critic_losses"):
+            with record_function("dhpg/critic_losses"), self._autocast():
                 losses = self._critic_losses(batch)
             self._step_critics(losses.critic + losses.homomorphism + losses.abstract_critic)
             self._log_critic_losses(losses, logs)
@@ -252,7 +259,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             noise = batch.actions.clone().normal_(0, self.target_policy_noise)
             noise = noise.clamp_(-self.target_noise_clip, self.target_noise_clip)
             next_actor_features = policy.actor_target_features(batch.next_observations, batch.next_features)
-            next_actions = (self.actor_target.mu(next_actor_features) + noise).clamp(-1, 1)
+            next_actions = (self.actor_target.mu(next_actor_features).float() + noise).clamp(-1, 1)
             next_q_values = th.cat(policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
             next_q_values = next_q_values.min(dim=1, keepdim=True)[0]
             target_q_values = batch.rewards + (1 - batch.dones) * batch.discounts * next_q_values
@@ -286,7 +293,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
         states = batch.features.detach()
         with th.no_grad():
             abstract_states = self.homomorphism.encode_state(states)
-        actions_pi = self.actor.mu(self.policy.actor_features(batch.observations, batch.features))
+        actions_pi = self.actor.mu(self.policy.actor_features(batch.observations, batch.features)).float()
         dpg_loss = -self.policy.q_values(self.critic, states, actions_pi)[0].mean()
         abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
         hpg_loss = -self.abstract_critic.q1_forward(abstract_states, abstract_actions_pi).mean()
@@ -303,7 +310,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             loss.backward()
             self.actor.optimizer.step()
 
-        dpg_loss, hpg_loss, actions_pi = self._actor_losses(batch)
+        with self._autocast():
+            dpg_loss, hpg_loss, actions_pi = self._actor_losses(batch)
         if diagnostics:
             ratio, cosine = gradient_norm_ratio(hpg_loss, dpg_loss, self.policy.actor_parameters())
             logs["actor_grad_ratio"].append(ratio)
@@ -317,7 +325,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, TD3):
             step(actor_loss)
         else:  # independent: a DPG step, then an HPG step with the updated actor
             step(dpg_loss)
-            _, hpg_loss, _ = self._actor_losses(batch)
+            with self._autocast():
+                _, hpg_loss, _ = self._actor_losses(batch)
             step(hpg_loss)
             actor_loss = dpg_loss + hpg_loss
         logs["actor_loss"].append(actor_loss.item())
