@@ -41,7 +41,13 @@ def build(name: str, env, batch_size: int, buffer_size: int, obs: str = "pixels"
     policy = "CnnPolicy" if obs == "pixels" else "MlpPolicy"
     policy_kwargs = dict(features_extractor_class=DrQv2Encoder) if obs == "pixels" else dict(net_arch=[256, 256])
     common = dict(
-        batch_size=batch_size, buffer_size=buffer_size, learning_starts=10**9, n_steps=3, seed=0, verbose=0, device=device
+        batch_size=batch_size,
+        buffer_size=buffer_size,
+        learning_starts=10**9,
+        n_steps=3,
+        seed=0,
+        verbose=0,
+        device=device,
     )
     dhpg_kwargs = dict(common, mixed_precision=precision or None)
     if obs == "states":
