@@ -3,12 +3,18 @@
 from sb3_hpg.common.buffers import NStepFrameStackReplayBuffer
 from sb3_hpg.common.noise import LinearNormalActionNoise
 from sb3_hpg.common.torch_layers import DrQv2Encoder
+from sb3_hpg.dbc import DBC
+from sb3_hpg.deepmdp import DeepMDP
 from sb3_hpg.sac import HomomorphicSAC
+from sb3_hpg.sac_ae import SACAE
 from sb3_hpg.td3 import HomomorphicTD3
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DBC",
+    "SACAE",
+    "DeepMDP",
     "DrQv2Encoder",
     "HomomorphicSAC",
     "HomomorphicTD3",

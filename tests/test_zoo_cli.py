@@ -40,6 +40,9 @@ TINY_BY_ALGO = {
     "td3": [],
     "sac": [],
     "drqv2": [],
+    "dbc": [],
+    "deepmdp": [],
+    "sac_ae": [],
 }
 SLOW_DMC_KWARGS = {"pixels": PIXEL_ENV_KWARGS, "states": ["max_episode_steps:10"]}
 

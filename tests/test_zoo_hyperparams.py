@@ -24,7 +24,14 @@ import hpg_envs
 from sb3_hpg import DrQv2Encoder, HomomorphicSAC, HomomorphicTD3, LinearNormalActionNoise, NStepFrameStackReplayBuffer
 from sb3_hpg.zoo import hyperparams_opt
 from sb3_hpg.zoo.exp_manager import HPGExperimentManager, ZooConfigError, check_hyperparams
-from sb3_hpg.zoo.registration import ZOO_ALGOS, default_config, hyperparams_dir, hyperparams_dir_candidates, register
+from sb3_hpg.zoo.registration import (
+    BASELINE_ALGOS,
+    ZOO_ALGOS,
+    default_config,
+    hyperparams_dir,
+    hyperparams_dir_candidates,
+    register,
+)
 
 register()
 from rl_zoo3.utils import ALGOS  # noqa: E402  (after register: hpg_td3 / hpg_sac / drqv2 are in it)
@@ -54,7 +61,10 @@ DMC_PIXEL_IDS = [hpg_envs.dmc_env_id(d, t, pixels=True) for d, t in PAPER_PIXEL_
 DMC_STATE_IDS = [hpg_envs.dmc_env_id(d, t) for d, t in PAPER_PIXEL_TASKS]
 PIXEL_IDS = [*DMC_PIXEL_IDS, *hpg_envs.ROTATE_IDS, "MountainCar3D-pixels-v0"]
 STATE_IDS = [*DMC_STATE_IDS, "MountainCar3D-v0"]
-EXPECTED_IDS = {algo: set(PIXEL_IDS) | (set() if algo == "drqv2" else set(STATE_IDS)) for algo in ZOO_ALGOS}
+PIXELS_ONLY = ("drqv2", "sac_ae")
+EXPECTED_IDS = {algo: set(PIXEL_IDS) | (set() if algo in PIXELS_ONLY else set(STATE_IDS)) for algo in ZOO_ALGOS}
+#: the algorithms that take n_steps themselves (the others: on NStepFrameStackReplayBuffer's kwargs)
+N_STEPS_ON_ALGORITHM = ("hpg_td3", "hpg_sac", *BASELINE_ALGOS)
 SMALL_PIXELS = {"height": 32, "width": 32}
 
 
@@ -115,8 +125,8 @@ def effective_settings(algo: str, entry: dict) -> dict:
     """The settings every algorithm shares, normalised (n-step on the algorithm or on the buffer)."""
     policy_kwargs = eval(entry["policy_kwargs"], {"DrQv2Encoder": DrQv2Encoder})
     buffer_kwargs = eval(entry.get("replay_buffer_kwargs", "{}"))
-    n_steps = entry["n_steps"] if algo.startswith("hpg_") else buffer_kwargs["n_steps"]
-    if not algo.startswith("hpg_"):
+    n_steps = entry["n_steps"] if algo in N_STEPS_ON_ALGORITHM else buffer_kwargs["n_steps"]
+    if algo not in N_STEPS_ON_ALGORITHM:
         assert entry["replay_buffer_class"] == "NStepFrameStackReplayBuffer" and "n_steps" not in entry
         assert buffer_kwargs["gamma"] == entry["gamma"]
     extractor_kwargs = dict(policy_kwargs.get("features_extractor_kwargs", {}))
@@ -210,6 +220,19 @@ def test_paper_hyperparameters():
         assert entry["abstract_policy"] == "pushforward" and entry["target_entropy"] == "auto"
         assert "lifting_coef" not in entry and "lifting_samples" not in entry  # no lifting loss with pushforward
         assert entry["policy_delay"] == 2 and entry["target_update_interval"] == 2
+    for algo in BASELINE_ALGOS:  # SAC-based: the temperature and update rates of hpg_sac.yml
+        for env_id in EXPECTED_IDS[algo]:
+            entry = load_yaml(algo)[env_id]
+            assert entry["ent_coef"] == "auto_0.01" and entry["ent_coef_learning_rate"] == 0.1
+            assert entry["target_entropy"] == "auto"
+            assert entry["policy_delay"] == 2 and entry["target_update_interval"] == 2
+            assert "augment_images" not in entry  # on by default on pixels
+            if algo == "dbc":
+                assert (entry["bisimulation_coef"], entry["transition_coef"], entry["reward_coef"]) == (0.5, 1.0, 1.0)
+            if algo == "deepmdp":
+                assert (entry["transition_coef"], entry["reward_coef"]) == (1.0, 1.0)
+            if algo == "sac_ae":
+                assert (entry["decoder_latent_coef"], entry["decoder_weight_decay"]) == (1e-6, 1e-7)
     for algo in ("hpg_td3", "td3", "drqv2"):
         for env_id in EXPECTED_IDS[algo]:
             entry = load_yaml(algo)[env_id]
@@ -254,8 +277,8 @@ def check_model(algo: str, env_id: str, model) -> None:
     assert isinstance(extractor, DrQv2Encoder) == pixels
     if pixels:
         assert extractor.features_dim == 50 and extractor.augment_pad == (4 if algo == "drqv2" else 0)
-        if algo.startswith("hpg_"):
-            assert model.augment_images  # the DHPG algorithms augment each batch themselves
+        if algo.startswith("hpg_") or algo in BASELINE_ALGOS:
+            assert model.augment_images  # the DHPG algorithms and the baselines augment each batch themselves
     if algo in ("td3", "drqv2"):
         assert isinstance(model.action_noise, LinearNormalActionNoise)
     if algo.startswith("hpg_"):
@@ -271,6 +294,11 @@ SAMPLE = [
     ("td3", "DMC-cheetah-run-pixels-v0"),
     ("sac", "MountainCar3D-pixels-v0"),
     ("drqv2", "Rotate-box-medium-v0"),
+    ("dbc", "DMC-cheetah-run-pixels-v0"),
+    ("dbc", "MountainCar3D-v0"),
+    ("deepmdp", "Rotate-box-easy-v0"),
+    ("deepmdp", "DMC-walker-walk-v0"),
+    ("sac_ae", "MountainCar3D-pixels-v0"),
 ]
 
 
@@ -287,6 +315,8 @@ def test_sample_entries_train(algo, env_id, tmp_path):
     assert np.isfinite(values["train/critic_loss"])
     if algo.startswith("hpg_"):
         assert np.isfinite(values["train/value_equivalence_error"])
+    if algo in BASELINE_ALGOS:
+        assert np.isfinite(values["train/representation_loss"])
     expected_n_steps = 1 if "-walker-" in env_id else 3
     assert model.replay_buffer.n_steps == expected_n_steps
     venv.close()

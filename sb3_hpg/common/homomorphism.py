@@ -9,6 +9,8 @@ from typing import NamedTuple
 import torch as th
 from torch import nn
 
+# GaussianTransitionModel is shared with DBC / DeepMDP and lives in latent_models (importable from here, as before)
+from sb3_hpg.common.latent_models import GaussianTransitionModel, bisimulation_loss, masked_gaussian_nll
 from sb3_hpg.common.torch_layers import create_mlp_module
 
 
@@ -30,47 +32,6 @@ class HomomorphismLosses(NamedTuple):
     abstract_states: th.Tensor
     abstract_actions: th.Tensor
     action_spread: th.Tensor | None = None
-
-
-class GaussianTransitionModel(nn.Module):
-    """
-    Abstract transition model tau_bar_nu(s_bar' | s_bar, a_bar): a diagonal Gaussian whose mean and
-    log-SD are an MLP of (s_bar, a_bar); the log-SD is squashed into ``[log_std_min, log_std_max]``.
-
-    :param abstract_state_dim: dimension of s_bar
-    :param abstract_action_dim: dimension of a_bar
-    :param net_arch: hidden layer sizes
-    :param activation_fn: activation function
-    :param log_std_min: lower bound of log sigma
-    :param log_std_max: upper bound of log sigma
-    """
-
-    def __init__(
-        self,
-        abstract_state_dim: int,
-        abstract_action_dim: int,
-        net_arch: list[int],
-        activation_fn: type[nn.Module] = nn.ReLU,
-        log_std_min: float = -5.0,
-        log_std_max: float = 2.0,
-    ) -> None:
-        super().__init__()
-        if log_std_min >= log_std_max:
-            raise ValueError(f"log_std_min ({log_std_min}) must be < log_std_max ({log_std_max})")
-        self.abstract_state_dim = abstract_state_dim
-        self.log_std_min = log_std_min
-        self.log_std_max = log_std_max
-        self.net = create_mlp_module(
-            abstract_state_dim + abstract_action_dim, 2 * abstract_state_dim, net_arch, activation_fn
-        )
-
-    def forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """
-        :return: mean and standard deviation of the next abstract state, each ``(batch, abstract_state_dim)``
-        """
-        mean, raw_log_std = self.net(th.cat([abstract_states, abstract_actions], dim=1)).chunk(2, dim=1)
-        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (th.tanh(raw_log_std) + 1.0)
-        return mean, log_std.exp()
 
 
 class CoordinateProjection(nn.Module):
@@ -249,23 +210,12 @@ class MDPHomomorphism(nn.Module):
 
         # Lax bisimulation (eq. 30): the right-hand side is a detached target.
         permutation = th.randperm(batch_size, device=states.device)
-        abstract_distance = (abstract_states - abstract_states[permutation]).abs().sum(dim=1)
-        with th.no_grad():
-            reward_distance = (rewards - rewards[permutation]).abs().squeeze(1)
-            mean_detached, std_detached = mean.detach(), std.detach()
-            transition_distance = th.sqrt(
-                (mean_detached - mean_detached[permutation]).pow(2).sum(dim=1)
-                + (std_detached - std_detached[permutation]).pow(2).sum(dim=1)
-            )
-            lax_target = reward_distance + lax_transition_weight * transition_distance
-        lax_loss = (abstract_distance - lax_target).pow(2).mean()
+        lax_loss = bisimulation_loss(abstract_states, rewards, mean, std, lax_transition_weight, permutation)
 
         # Homomorphism loss (eq. 31), transition term: NLL of f(s_{t+1}) under tau_bar, terminal steps masked.
         with th.no_grad():
             next_abstract_states = self.encode_state(next_states)
-        nll = (0.5 * ((next_abstract_states - mean) / std).pow(2) + th.log(std)).mean(dim=1, keepdim=True)
-        not_terminal = 1.0 - dones
-        transition_loss = (nll * not_terminal).sum() / not_terminal.sum().clamp(min=1.0)
+        transition_loss = masked_gaussian_nll(mean, std, next_abstract_states, dones)
 
         # Reward term: R_bar on a sample of the predicted next abstract state.
         predicted_next_abstract_states = mean + std * th.randn_like(std)

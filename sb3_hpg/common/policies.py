@@ -56,6 +56,27 @@ class EncodedPolicyMixin:
     def _make_optimizer(self, parameters: list[nn.Parameter], lr_schedule: Schedule) -> th.optim.Optimizer:
         return self.optimizer_class(parameters, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
+    def _build_sac_actor_critic(self, lr_schedule: Schedule) -> None:
+        """
+        SAC's actor, critic and critic target with this package's encoder layout (see the class docstring), and the
+        actor and critic optimisers (the critic's steps the online encoder). For SB3 ``SACPolicy`` subclasses.
+        """
+        make_actor, make_critic = self.make_actor, self.make_critic  # type: ignore[attr-defined]
+        # The critic computes its features with gradient (it trains the encoder): never SB3's shared mode.
+        self.critic_kwargs["share_features_extractor"] = False  # type: ignore[attr-defined]
+        if self.share_features_extractor:
+            encoder = self.make_features_extractor()  # type: ignore[attr-defined]
+            self.actor = make_actor(features_extractor=encoder)
+            self.critic = make_critic(features_extractor=encoder)
+        else:
+            self.actor, self.critic = make_actor(), make_critic()
+        self.critic_target = make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.set_training_mode(False)
+        self.actor.optimizer = self._make_optimizer(self.actor_parameters(), lr_schedule)
+        # The critic optimiser steps the critic's encoder: trained by the critic and the algorithm's encoder losses.
+        self.critic.optimizer = self._make_optimizer(list(self.critic.parameters()), lr_schedule)
+
     # ------------------------------------------------------------------ features
 
     def critic_features(self, observations: th.Tensor) -> th.Tensor:

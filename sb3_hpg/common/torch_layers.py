@@ -180,3 +180,38 @@ class AbstractCritic(nn.Module):
     def q1_forward(self, abstract_states: th.Tensor, abstract_actions: th.Tensor) -> th.Tensor:
         """Q_bar of the first network only (the deterministic HPG term)."""
         return self.q_networks[0](th.cat([abstract_states, abstract_actions], dim=1))
+
+
+class StateEncoder(BaseFeaturesExtractor):
+    """
+    Encoder of state vectors for the representation-learning baselines (DBC, DeepMDP on states): an MLP, then
+    Linear -> LayerNorm -> tanh to ``features_dim`` (the trunk of :class:`DrQv2Encoder`), so that their encoder
+    losses have parameters to shape (an identity encoder would leave the bisimulation loss nothing to train).
+    Orthogonal initialisation as :class:`DrQv2Encoder`.
+
+    :param observation_space: a flat Box
+    :param features_dim: dimension of the latent state (default 50, as the pixel encoder)
+    :param net_arch: hidden layers before the trunk (default ``[256]``)
+    :param activation_fn: activation of the hidden layers
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        features_dim: int = 50,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"StateEncoder reads flat state vectors (a 1-d Box), got {observation_space}")
+        if features_dim < 1:
+            raise ValueError(f"features_dim must be >= 1, got {features_dim}")
+        super().__init__(observation_space, features_dim)
+        hidden = [256] if net_arch is None else list(net_arch)
+        layers = create_mlp(observation_space.shape[0], -1, hidden, activation_fn)  # hidden layers only
+        last = hidden[-1] if hidden else observation_space.shape[0]
+        self.net = nn.Sequential(*layers, nn.Linear(last, features_dim), nn.LayerNorm(features_dim), nn.Tanh())
+        self.apply(_orthogonal_init)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.net(observations.flatten(1).float())

@@ -138,21 +138,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
-        # The critic computes its features with gradient (it trains the encoder): never SB3's shared mode.
-        self.critic_kwargs["share_features_extractor"] = False
-        if self.share_features_extractor:
-            encoder = self.make_features_extractor()
-            self.actor = self.make_actor(features_extractor=encoder)
-            self.critic = self.make_critic(features_extractor=encoder)
-        else:
-            self.actor, self.critic = self.make_actor(), self.make_critic()
-        self.critic_target = self.make_critic()
-        self.critic_target.load_state_dict(self.critic.state_dict())
-
-        self.actor.optimizer = self._make_optimizer(self.actor_parameters(), lr_schedule)
-        # The critic optimiser steps the critic's encoder: trained by the critic and homomorphism losses.
-        self.critic.optimizer = self._make_optimizer(list(self.critic.parameters()), lr_schedule)
-
+        self._build_sac_actor_critic(lr_schedule)
         self._build_abstract_mdp(
             lr_schedule,
             features_dim=self.critic.features_extractor.features_dim,

@@ -97,6 +97,22 @@ def _parameters(callable_: Callable[..., Any]) -> tuple[set[str], bool]:
     return names, var_keyword
 
 
+def _init_parameters(cls: type) -> set[str]:
+    """
+    The keyword arguments ``cls(...)`` accepts: the named parameters of its ``__init__`` and, while an ``__init__``
+    forwards ``**kwargs`` to its base (DBC -> RepresentationSAC -> SAC), those of the next ``__init__`` in the MRO.
+    """
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        params, var_keyword = _parameters(vars(klass)["__init__"])
+        names |= params
+        if not var_keyword:
+            break
+    return names
+
+
 def _check_keys(keys: Iterable[str], valid: set[str], what: str, where: str) -> None:
     unknown = sorted(set(keys) - valid)
     if unknown:
@@ -162,7 +178,7 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str, overri
                 f"{key!r} in {_where(key, where, overrides)} is set by rl-zoo3's own command-line flag {flag}; "
                 "remove it there"
             )
-    algo_keys, _ = _parameters(algo_class.__init__)
+    algo_keys = _init_parameters(algo_class)
     algo_keys -= {"self", "_init_setup_model", *RESERVED_KEYS}
     valid = algo_keys | ZOO_KEYS | LINEAR_NOISE_KEYS
     for origin in sorted({_where(key, where, overrides) for key in hyperparams}):

@@ -6,11 +6,12 @@ rl-zoo3 has no plug-in mechanism: its algorithm table (``rl_zoo3.utils.ALGOS``),
 run time, and it turns some yaml / command-line strings into Python objects with a bare ``eval`` in the
 globals of its own modules. :func:`register` (idempotent, called by the ``sb3-hpg`` command line) therefore
 
-- adds ``hpg_td3`` (:class:`~sb3_hpg.HomomorphicTD3`), ``hpg_sac`` (:class:`~sb3_hpg.HomomorphicSAC`) and
-  ``drqv2`` (SB3's plain ``TD3``, under its own name so that its runs get their own log folder and their own
-  default yaml file) to ``ALGOS``;
+- adds ``hpg_td3`` (:class:`~sb3_hpg.HomomorphicTD3`), ``hpg_sac`` (:class:`~sb3_hpg.HomomorphicSAC`), the
+  representation-learning baselines ``dbc`` (:class:`~sb3_hpg.DBC`), ``deepmdp`` (:class:`~sb3_hpg.DeepMDP`) and
+  ``sac_ae`` (:class:`~sb3_hpg.SACAE`), and ``drqv2`` (SB3's plain ``TD3``, under its own name so that its runs
+  get their own log folder and their own default yaml file) to ``ALGOS``;
 - adds the samplers and converters of :mod:`sb3_hpg.zoo.hyperparams_opt` for ``hpg_td3`` / ``hpg_sac`` (and
-  rl-zoo3's TD3 ones for ``drqv2``);
+  rl-zoo3's TD3 ones for ``drqv2``, its SAC ones for ``dbc`` / ``deepmdp`` / ``sac_ae``);
 - makes the names in :data:`EVAL_NAMESPACE` visible to rl-zoo3's ``eval``: the globals of
   ``rl_zoo3.exp_manager`` (which evaluates the yaml strings ``policy_kwargs``, ``replay_buffer_class``,
   ``replay_buffer_kwargs``, ``monitor_kwargs``, ``normalize``) and of ``rl_zoo3.utils`` (whose ``StoreDict``
@@ -31,13 +32,31 @@ from types import ModuleType
 from typing import Any
 
 import sb3_hpg
-from sb3_hpg import DrQv2Encoder, HomomorphicSAC, HomomorphicTD3, LinearNormalActionNoise, NStepFrameStackReplayBuffer
+from sb3_hpg import (
+    DBC,
+    SACAE,
+    DeepMDP,
+    DrQv2Encoder,
+    HomomorphicSAC,
+    HomomorphicTD3,
+    LinearNormalActionNoise,
+    NStepFrameStackReplayBuffer,
+)
 
 #: rl-zoo3 name -> algorithm class, added to ``rl_zoo3.utils.ALGOS``
-HPG_ALGOS: dict[str, type] = {"hpg_td3": HomomorphicTD3, "hpg_sac": HomomorphicSAC}
+HPG_ALGOS: dict[str, type] = {
+    "hpg_td3": HomomorphicTD3,
+    "hpg_sac": HomomorphicSAC,
+    "dbc": DBC,
+    "deepmdp": DeepMDP,
+    "sac_ae": SACAE,
+}
+
+#: The representation-learning baselines (SAC-based): rl-zoo3's SAC search space for ``--optimize``
+BASELINE_ALGOS: tuple[str, ...] = ("dbc", "deepmdp", "sac_ae")
 
 #: The algorithms with a yaml file in ``zoo_hyperparams/`` (``-conf`` defaults to it)
-ZOO_ALGOS: tuple[str, ...] = ("hpg_td3", "hpg_sac", "td3", "sac", "drqv2")
+ZOO_ALGOS: tuple[str, ...] = ("hpg_td3", "hpg_sac", "td3", "sac", "drqv2", *BASELINE_ALGOS)
 
 #: Names visible to rl-zoo3's ``eval`` of yaml strings and command-line values (bare or as ``sb3_hpg.X``)
 EVAL_NAMESPACE: dict[str, Any] = {
@@ -47,6 +66,9 @@ EVAL_NAMESPACE: dict[str, Any] = {
     "LinearNormalActionNoise": LinearNormalActionNoise,
     "HomomorphicTD3": HomomorphicTD3,
     "HomomorphicSAC": HomomorphicSAC,
+    "DBC": DBC,
+    "DeepMDP": DeepMDP,
+    "SACAE": SACAE,
 }
 
 #: Environment variable that overrides the folder of the default yaml files
@@ -88,6 +110,9 @@ def register() -> None:
     converter.update(hpg_td3=hyperparams_opt.convert_hpg_td3_params, hpg_sac=hyperparams_opt.convert_hpg_sac_params)
     sampler.setdefault("drqv2", sampler["td3"])
     converter.setdefault("drqv2", converter["td3"])
+    for name in BASELINE_ALGOS:
+        sampler.setdefault(name, sampler["sac"])
+        converter.setdefault(name, converter["sac"])
     install_sampler_wrappers(sampler)
     _add_names(rl_zoo3.exp_manager, EVAL_NAMESPACE)
     _add_names(rl_zoo3.utils, EVAL_NAMESPACE)
