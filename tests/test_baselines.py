@@ -418,3 +418,18 @@ def test_zoo_train(algo, env_id, tmp_path):
         *LOSS_KEYS[{"dbc": DBC, "deepmdp": DeepMDP, "sac_ae": SACAE}[algo]],
     ):
         assert np.isfinite(logged_value(output, key)), key
+
+
+@pytest.mark.parametrize("algo", ["dbc", "deepmdp", "sac_ae"])
+def test_zoo_search_space_is_sacs(algo):
+    """``--optimize``: rl-zoo3's SAC search space; its samples are valid arguments of the baseline."""
+    import optuna
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    from sb3_hpg.zoo.exp_manager import check_hyperparams
+    from sb3_hpg.zoo.registration import register
+
+    register()
+    sampled = HYPERPARAMS_SAMPLER[algo](optuna.create_study().ask(), 2, 1, {"using_her_replay_buffer": False})
+    assert "learning_rate" in sampled and "bisimulation_coef" not in sampled
+    check_hyperparams(algo, {"policy": "CnnPolicy", "n_timesteps": 1, **sampled}, "sampled")
