@@ -203,7 +203,9 @@ class StateEncoder(BaseFeaturesExtractor):
         activation_fn: type[nn.Module] = nn.ReLU,
     ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(f"StateEncoder reads flat state vectors (a 1-d Box), got {observation_space}")
+            raise ValueError(
+                f"StateEncoder reads flat state vectors (a 1-d Box), got {observation_space}; for images use 'CnnPolicy'"
+            )
         if features_dim < 1:
             raise ValueError(f"features_dim must be >= 1, got {features_dim}")
         super().__init__(observation_space, features_dim)

@@ -14,10 +14,12 @@
 
 Every flag goes to rl-zoo3 unchanged, with these additions:
 
-- ``hpg_td3``, ``hpg_sac`` and ``drqv2`` (SB3 ``TD3`` under its own name) are valid ``--algo`` values and their
-  Optuna samplers are registered (:mod:`sb3_hpg.zoo.registration`); ``hpg_envs`` is always imported;
+- ``hpg_td3``, ``hpg_sac``, the baselines ``dbc``, ``deepmdp``, ``sac_ae`` and ``drqv2`` (SB3 ``TD3`` under its
+  own name) are valid ``--algo`` values and their Optuna samplers are registered
+  (:mod:`sb3_hpg.zoo.registration`); ``hpg_envs`` is always imported;
 - ``train`` / ``optimize`` without ``-conf`` use ``zoo_hyperparams/{algo}.yml`` for ``hpg_td3``, ``hpg_sac``,
-  ``td3``, ``sac`` and ``drqv2`` (rl-zoo3 would look in its own ``hyperparams/`` folder);
+  ``td3``, ``sac``, ``drqv2``, ``dbc``, ``deepmdp`` and ``sac_ae`` (rl-zoo3 would look in its own
+  ``hyperparams/`` folder);
 - an env id that is not registered, a yaml file without an entry for the env, an unknown yaml key or a yaml
   string that does not evaluate stop with a one-line message (exit status 2) before anything is built;
 - ``enjoy`` / ``record-video`` load off-policy models with a 64-transition replay buffer (rl-zoo3 asks for 1,
@@ -415,8 +417,8 @@ def usage() -> str:
     lines += [
         "",
         f"'{PROG} COMMAND -h' lists the flags of a command (rl-zoo3's own). Algorithms added to rl-zoo3: "
-        "hpg_td3, hpg_sac, drqv2;",
-        "default -conf for hpg_td3, hpg_sac, td3, sac, drqv2: zoo_hyperparams/{algo}.yml.",
+        "hpg_td3, hpg_sac, drqv2, dbc, deepmdp, sac_ae;",
+        f"default -conf for {', '.join(ZOO_ALGOS)}: zoo_hyperparams/{{algo}}.yml.",
     ]
     return "\n".join(lines)
 
