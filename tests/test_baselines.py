@@ -433,3 +433,15 @@ def test_zoo_search_space_is_sacs(algo):
     sampled = HYPERPARAMS_SAMPLER[algo](optuna.create_study().ask(), 2, 1, {"using_her_replay_buffer": False})
     assert "learning_rate" in sampled and "bisimulation_coef" not in sampled
     check_hyperparams(algo, {"policy": "CnnPolicy", "n_timesteps": 1, **sampled}, "sampled")
+
+
+def test_fixed_temperature_and_learning_rate_schedule():
+    """A float ent_coef stays fixed; the learning-rate schedule reaches the representation model's optimiser."""
+    model = make(
+        DeepMDP, pixels=False, learning_starts=8, ent_coef=0.05, learning_rate=lambda progress: 1e-4 + 1e-3 * progress
+    )
+    model.learn(16)
+    assert model.ent_coef_optimizer is None and model.last_train_logs["ent_coef"] == pytest.approx(0.05)
+    assert "ent_coef_loss" not in model.last_train_logs
+    lr = model.representation.optimizer.param_groups[0]["lr"]
+    assert lr == model.critic.optimizer.param_groups[0]["lr"] and 1e-4 <= lr < 1.1e-3
