@@ -128,3 +128,16 @@ def test_zoo_trains_in_bf16_from_the_command_line(tmp_path, capsys) -> None:
     path = assert_trained_run(tmp_path, "hpg_td3", STATE_ENV)
     model = HomomorphicTD3.load(path / f"{STATE_ENV}.zip")
     assert model.mixed_precision == "bf16"
+
+
+@needs_bf16
+@pytest.mark.parametrize("algo_name", ["DBC", "DeepMDP", "SACAE"])
+def test_bf16_baselines_train_with_fp32_weights(algo_name) -> None:
+    import sb3_hpg
+    from test_baselines import make
+
+    model = make(getattr(sb3_hpg, algo_name), pixels=True, learning_starts=30, mixed_precision="bf16")
+    model.learn(60)
+    assert model._n_updates > 0 and model.mixed_precision == "bf16"
+    assert all(p.dtype == th.float32 for p in model.policy.parameters())
+    assert np.isfinite(model.last_train_logs["critic_loss"]) and np.isfinite(model.last_train_logs["representation_loss"])
