@@ -76,6 +76,13 @@ def seconds_per_step(model, steps: int, batch_size: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
+def operator_count(model, steps: int, batch_size: int) -> float:
+    """ATen operators dispatched per gradient step (forward, backward, optimisers; independent of machine load)."""
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        model.train(gradient_steps=steps, batch_size=batch_size)
+    return sum(event.count for event in prof.key_averages() if event.key.startswith("aten::")) / steps
+
+
 def breakdown(model, steps: int, batch_size: int) -> dict[str, float]:
     """Inclusive CPU seconds per gradient step of each ``dhpg/*`` label (nested labels overlap)."""
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if model.device.type == "cuda" else [])
@@ -152,12 +159,16 @@ def compare(obs: str, algo: str, precisions: list[str], args: argparse.Namespace
         encoders={
             name: sum(isinstance(m, DrQv2Encoder) for m in model.policy.modules()) for name, model in models.items()
         },
+        aten_operators_per_step={
+            name: operator_count(model, max(2, steps // 5), args.batch_size) for name, model in models.items()
+        },
     )
     print(f"\n{obs}: {dhpg} vs {baseline}, batch {args.batch_size}, {th.get_num_threads()} thread(s):")
     for name in models:
         print(
             f"  {name:>20}: {medians[name] * 1000:8.1f} ms / gradient step  "
-            f"(x{result['ratio_to_baseline'][name]:.2f} {baseline})"
+            f"(x{result['ratio_to_baseline'][name]:.2f} {baseline}; "
+            f"{result['aten_operators_per_step'][name]:.0f} ATen operators / step)"
         )
     for name, parts in result["dhpg_breakdown_inclusive"].items():
         print(f"  {name} breakdown (inclusive ms / step, profiler on):")

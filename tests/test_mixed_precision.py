@@ -19,9 +19,10 @@ needs_bf16 = pytest.mark.skipif(not BF16_CPU, reason="this CPU has no AMX-BF16 /
 @pytest.mark.parametrize("algo_class", ALGOS)
 @pytest.mark.parametrize("pixels", [True, False])
 def test_bf16_trains_with_fp32_weights_and_optimiser_state(algo_class, pixels: bool) -> None:
-    model = make_model(algo_class, pixels=pixels, learning_starts=40, mixed_precision="bf16")
+    model = make_model(algo_class, pixels=pixels, learning_starts=40, mixed_precision="bf16", diagnostics_interval=1)
     model.learn(80)
     assert model.mixed_precision == "bf16" and model._n_updates > 0
+    assert np.isfinite(model.last_train_logs["g_image_width"])  # the diagnostics (outside autocast) ran too
     for name, param in model.policy.named_parameters():
         assert param.dtype == th.float32, name
     optimizers = [model.critic.optimizer, model.actor.optimizer, model.homomorphism.optimizer]
@@ -133,11 +134,14 @@ def test_zoo_trains_in_bf16_from_the_command_line(tmp_path, capsys) -> None:
 @needs_bf16
 @pytest.mark.parametrize("algo_name", ["DBC", "DeepMDP", "SACAE"])
 def test_bf16_baselines_train_with_fp32_weights(algo_name) -> None:
-    import sb3_hpg
     from test_baselines import make
+
+    import sb3_hpg
 
     model = make(getattr(sb3_hpg, algo_name), pixels=True, learning_starts=30, mixed_precision="bf16")
     model.learn(60)
     assert model._n_updates > 0 and model.mixed_precision == "bf16"
     assert all(p.dtype == th.float32 for p in model.policy.parameters())
-    assert np.isfinite(model.last_train_logs["critic_loss"]) and np.isfinite(model.last_train_logs["representation_loss"])
+    assert np.isfinite(model.last_train_logs["critic_loss"]) and np.isfinite(
+        model.last_train_logs["representation_loss"]
+    )

@@ -22,7 +22,8 @@ else
     speed=(--steps 30 --state-steps 300 --repeats 3 --fill 1000)
     fps=(--steps 300 --learning-starts 500 --render standard fast)
 fi
+set +e  # each part's limit stops that part only: the other still runs and what was written comes back
 timeout 270 python3 bench_update_speed.py --device "$DEVICE" --obs pixels states --no-memory \
-    --out "update_speed_$DEVICE.json" "${speed[@]}" | tee "$OUT/update_speed_$DEVICE.log"
-timeout 200 python3 bench_fps.py --device "$DEVICE" "${fps[@]}" | tee "$OUT/fps_$DEVICE.log"
+    --out "update_speed_$DEVICE.json" "${speed[@]}" 2>&1 | tee "$OUT/update_speed_$DEVICE.log"
+timeout 200 python3 bench_fps.py --device "$DEVICE" "${fps[@]}" 2>&1 | tee "$OUT/fps_$DEVICE.log"
 cp "results/update_speed_$DEVICE.json" "results/fps_$DEVICE.json" "$OUT/" 2>/dev/null || true

@@ -18,6 +18,20 @@ def unique_parameters(*modules: nn.Module) -> list[nn.Parameter]:
     return list(dict.fromkeys(param for module in modules for param in module.parameters()))
 
 
+def default_optimizer_kwargs(
+    optimizer_class: type[th.optim.Optimizer], optimizer_kwargs: dict[str, Any] | None
+) -> dict[str, Any]:
+    """
+    The optimiser keyword arguments of every network of the policy: Adam and AdamW run their fused kernel
+    (``fused=True``: one kernel per parameter group instead of ~10 operators per tensor; the same update) unless
+    the caller chose ``fused`` or ``foreach``. A new dict; the caller's is not modified.
+    """
+    kwargs = dict(optimizer_kwargs or {})
+    if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
+        kwargs["fused"] = True
+    return kwargs
+
+
 def check_observation_space(observation_space: spaces.Space, algorithm: str) -> None:
     """Reject observation spaces the DHPG policies do not support, naming the problem."""
     if isinstance(observation_space, spaces.Dict):
@@ -80,24 +94,24 @@ class EncodedPolicyMixin:
     # ------------------------------------------------------------------ features
 
     def critic_features(self, observations: th.Tensor) -> th.Tensor:
-        """s = E(o) through the critic's (online) encoder, with gradient."""
-        return self.critic.extract_features(observations, self.critic.features_extractor)
+        """s = E(o) through the critic's (online) encoder, with gradient (fp32, under bf16 autocast too)."""
+        return self.critic.extract_features(observations, self.critic.features_extractor).float()
 
     def critic_target_features(self, observations: th.Tensor) -> th.Tensor:
         """s = E_targ(o) through the target encoder (call under ``th.no_grad()``)."""
-        return self.critic_target.extract_features(observations, self.critic_target.features_extractor)
+        return self.critic_target.extract_features(observations, self.critic_target.features_extractor).float()
 
     def actor_features(self, observations: th.Tensor, critic_features: th.Tensor) -> th.Tensor:
         """The actor's input: the critic's features detached (shared encoder) or its own encoder's output."""
         if self.share_features_extractor:
             return critic_features.detach()
-        return self.actor.extract_features(observations, self.actor.features_extractor)
+        return self.actor.extract_features(observations, self.actor.features_extractor).float()
 
     def actor_target_features(self, observations: th.Tensor, critic_target_features: th.Tensor) -> th.Tensor:
         """The target actor's input (shared target encoder, or the target actor's own encoder)."""
         if self.share_features_extractor:
             return critic_target_features
-        return self.actor_target.extract_features(observations, self.actor_target.features_extractor)  # type: ignore[attr-defined]
+        return self.actor_target.extract_features(observations, self.actor_target.features_extractor).float()  # type: ignore[attr-defined]
 
     @staticmethod
     def q_values(critic: nn.Module, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:

@@ -23,7 +23,7 @@ from torch.profiler import record_function
 
 from sb3_hpg.common.latent_models import TRANSITION_MODELS, LatentModel, LatentModelLosses
 from sb3_hpg.common.off_policy import EncodedBatch, EncodedOffPolicyMixin
-from sb3_hpg.common.policies import EncodedPolicyMixin, check_observation_space
+from sb3_hpg.common.policies import EncodedPolicyMixin, check_observation_space, default_optimizer_kwargs
 from sb3_hpg.common.torch_layers import DrQv2Encoder, StateEncoder
 from sb3_hpg.sac.algo import HomomorphicSAC
 from sb3_hpg.sac.policies import actor_distribution_from_features
@@ -82,6 +82,9 @@ class RepresentationSACPolicy(EncodedPolicyMixin, SACPolicy):
         self.representation_net_arch = [256] if representation_net_arch is None else list(representation_net_arch)
         kwargs.update(features_extractor_class=encoder_class, features_extractor_kwargs=encoder_kwargs, use_sde=False)
         kwargs.update(normalize_images=normalize_images, share_features_extractor=share_features_extractor)
+        kwargs["optimizer_kwargs"] = default_optimizer_kwargs(
+            kwargs.get("optimizer_class", th.optim.Adam), kwargs.get("optimizer_kwargs")
+        )
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     def _make_representation(self, features_dim: int, action_dim: int) -> nn.Module:

@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 from torch import nn
 
-from sb3_hpg.common.policies import HomomorphicPolicyMixin, check_observation_space
+from sb3_hpg.common.policies import HomomorphicPolicyMixin, check_observation_space, default_optimizer_kwargs
 from sb3_hpg.common.torch_layers import DrQv2Encoder
 
 
@@ -133,7 +133,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
             ),
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
+            optimizer_kwargs=default_optimizer_kwargs(optimizer_class, optimizer_kwargs),
             n_critics=n_critics,
             share_features_extractor=share_features_extractor,
         )

@@ -9,7 +9,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
-from sb3_hpg.common.policies import HomomorphicPolicyMixin, check_observation_space
+from sb3_hpg.common.policies import HomomorphicPolicyMixin, check_observation_space, default_optimizer_kwargs
 from sb3_hpg.common.torch_layers import DrQv2Encoder
 
 
@@ -94,7 +94,7 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, TD3Policy):
             ),
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
+            optimizer_kwargs=default_optimizer_kwargs(optimizer_class, optimizer_kwargs),
             n_critics=n_critics,
             share_features_extractor=share_features_extractor,
         )
