@@ -11,6 +11,8 @@
     sb3-hpg plot-train     [--save-dir DIR] [plot_train flags]  # rl_zoo3.plots.plot_train (training episodes)
     sb3-hpg plot-from-file [plot_from_file flags]               # rl_zoo3.plots.plot_from_file
     sb3-hpg hyperparams    [ALGO]                    # where the default yaml files are
+    sb3-hpg suite          --algos A.. --envs E.. --seeds S.. [-f DIR] [--address HOST:PORT] [train flags]
+    sb3-hpg report         -f DIR [--out DIR]        # rliable metrics and figures of the runs in DIR
 
 Every flag goes to rl-zoo3 unchanged, with these additions:
 
@@ -394,6 +396,18 @@ def cmd_hyperparams(args: list[str]) -> int:
     return 0
 
 
+def cmd_suite(args: list[str]) -> int:
+    from sb3_hpg.suite.runner import run_suite
+
+    return run_suite(args)
+
+
+def cmd_report(args: list[str]) -> int:
+    from sb3_hpg.suite.report import main as report_main
+
+    return report_main(args)
+
+
 COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "train": (cmd_train, "train an agent (rl_zoo3.train)"),
     "optimize": (cmd_optimize, "hyper-parameter search with Optuna (rl_zoo3.train -optimize)"),
@@ -406,6 +420,8 @@ COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     ),
     "plot-from-file": (cmd_plot_from_file, "plots from an all_plots pickle (rl_zoo3.plots.plot_from_file)"),
     "hyperparams": (cmd_hyperparams, "print the paths of the default yaml files"),
+    "suite": (cmd_suite, "a grid algos x envs x seeds of train runs as Ray tasks, resumable (sb3_hpg.suite)"),
+    "report": (cmd_report, "rliable report (IQM, profiles, P(improvement), curves) of a -f folder"),
 }
 
 

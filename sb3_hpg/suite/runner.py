@@ -1,0 +1,438 @@
+"""
+``sb3-hpg suite``: a grid of rl-zoo3 training runs (algorithms x envs x seeds) executed as Ray tasks.
+
+::
+
+    sb3-hpg suite --algos hpg_td3 drqv2 --task-set paper-dmc-pixels --seeds 0 1 2 -f logs --save-freq 50000 \\
+        [--address HOST:PORT] [--cpus-per-run 1] [--gpus-per-run 0.25] [--max-retries 2] [sb3-hpg train flags]
+
+- Each run is ``sb3-hpg train --algo A --env E --seed S -f FOLDER [-n N] [other flags]`` in a subprocess
+  (:mod:`sb3_hpg.suite.run`) that a Ray task with ``--cpus-per-run`` CPUs and ``--gpus-per-run`` GPUs waits on;
+  it writes rl-zoo3's layout in ``FOLDER/A/E_{S+1}/`` (``evaluations.npz``, models, ``config.yml`` ...), its
+  output to ``FOLDER/A/E_{S+1}/suite_attempt{K}.log``.
+- Ray: ``ray.init()`` on this machine by default (``--num-cpus`` / ``--num-gpus`` limit what it offers),
+  ``--address`` joins a running cluster (``ray start --head`` / ``ray start --address ...``).
+- Results on a cluster: ``FOLDER`` must be a **shared path**, mounted at the same absolute path on every node (NFS,
+  a cluster file system). The suite writes a token in ``FOLDER/.sb3_hpg_suite/token`` and each task checks it before
+  training: a task on a node that does not see the driver's folder fails at once, naming the node and the folder.
+- Faults: with ``--save-freq N`` each run checkpoints model, replay buffer and evaluation history every ``N`` steps;
+  a run whose subprocess or Ray worker dies is started again from its last checkpoint, up to ``--max-retries``
+  times, then reported failed with its log path (the other runs go on). Started again, the suite skips the runs
+  with a completion marker (``suite_done.json``) and resumes the others from their checkpoints.
+- Progress: an overall bar (runs done / failed / running, total frames per second) and a line per running run
+  (steps, fps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sb3_hpg.suite.run import DONE_FILE, PROGRESS_PREFIX, read_done
+from sb3_hpg.suite.tasks import TASK_SETS, task_set
+from sb3_hpg.zoo.exp_manager import ZooConfigError
+
+PROG = "sb3-hpg suite"
+TOKEN_FILE = Path(".sb3_hpg_suite") / "token"
+WORKER_PID_FILE = "suite_worker.pid"
+#: flags that the suite sets for each run itself
+RESERVED_TRAIN_FLAGS = ("--algo", "--env", "--seed", "-f", "--log-folder", "-i", "--trained-agent", "-optimize")
+
+
+class SuiteError(ZooConfigError):
+    """Bad suite input (unknown algo / env / task set, unreachable cluster, folder not shared); the message says why."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the grid: ``algo`` on ``env_id`` with ``seed``, in ``<folder>/<algo>/<env_id>_<seed + 1>``."""
+
+    algo: str
+    env_id: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.algo}/{self.env_id}/seed{self.seed}"
+
+    def run_dir(self, folder: Path) -> Path:
+        return Path(folder) / self.algo / f"{self.env_id}_{self.seed + 1}"
+
+
+@dataclass
+class RunState:
+    """What the driver knows about one run."""
+
+    spec: RunSpec
+    state: str = "pending"  # pending, running, retrying, done, skipped, failed
+    attempts: int = 0
+    steps: int = 0
+    fps: float = 0.0
+    error: str = ""
+    log: str = ""
+    history: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------- the Ray side
+
+
+def _die_with_parent() -> None:
+    """``preexec_fn`` of a run's subprocess: SIGKILL it when its Ray worker dies (Linux ``PR_SET_PDEATHSIG``)."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
+
+
+def check_shared_folder(folder: Path, token: str) -> None:
+    """
+    Raise :class:`SuiteError` unless ``folder`` holds the driver's token (the folder is shared with this node).
+
+    :param folder: the results folder (absolute path)
+    :param token: the token the driver wrote in ``folder/.sb3_hpg_suite/token``
+    """
+    path = Path(folder) / TOKEN_FILE
+    found = path.read_text().strip() if path.is_file() else None
+    if found != token:
+        raise SuiteError(
+            f"node {socket.gethostname()}: the results folder {folder} is not the driver's "
+            f"({path} {'missing' if found is None else 'holds another token'}); on a Ray cluster -f must be a "
+            "shared path mounted at the same absolute path on every node"
+        )
+
+
+def run_attempt(
+    spec: RunSpec,
+    folder: str,
+    token: str,
+    attempt: int,
+    save_freq: int,
+    train_args: list[str],
+    board: Any,
+    threads: int,
+) -> dict[str, Any]:
+    """
+    The body of a run's Ray task: check the shared folder, start :mod:`sb3_hpg.suite.run` in a subprocess, copy its
+    output to the log file, report its progress lines to the ``board`` actor, return its exit status.
+    """
+    check_shared_folder(Path(folder), token)
+    run_dir = spec.run_dir(Path(folder))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / WORKER_PID_FILE).write_text(str(os.getpid()))
+    log_path = run_dir / f"suite_attempt{attempt}.log"
+    args = ["--algo", spec.algo, "--env", spec.env_id, "--seed", str(spec.seed), "-f", folder, *train_args]
+    command = [sys.executable, "-u", "-m", "sb3_hpg.suite.run", str(run_dir), str(save_freq), "--", *args]
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    with open(log_path, "w") as log:
+        log.write(f"# {socket.gethostname()} pid {os.getpid()}: {' '.join(command)}\n")
+        log.flush()
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+            preexec_fn=_die_with_parent,
+        )
+        board.update.remote(spec.name, state="running", attempt=attempt, log=str(log_path))
+        assert process.stdout is not None
+        for line in process.stdout:
+            log.write(line)
+            if line.startswith(PROGRESS_PREFIX):
+                with contextlib.suppress(ValueError):
+                    board.update.remote(spec.name, **json.loads(line[len(PROGRESS_PREFIX) :]))
+        returncode = process.wait()
+    return {"returncode": returncode, "log": str(log_path), "host": socket.gethostname()}
+
+
+class ProgressBoard:
+    """Ray actor: the latest state / steps / fps each run's task reported (polled by the driver)."""
+
+    def __init__(self) -> None:
+        self.runs: dict[str, dict[str, Any]] = {}
+
+    def update(self, name: str, **fields: Any) -> None:
+        self.runs.setdefault(name, {}).update(fields)
+
+    def snapshot(self) -> dict[str, dict[str, Any]]:
+        return self.runs
+
+
+# ---------------------------------------------------------------------------- the driver
+
+
+def _check_address(address: str) -> None:
+    """Fail fast, with a clear message, when ``--address HOST:PORT`` does not answer."""
+    if address in ("auto", "local") or address.startswith("ray://"):
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise SuiteError(f"--address {address!r}: expected HOST:PORT of a Ray head node (ray start --head), or 'auto'")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as error:
+        raise SuiteError(
+            f"--address {address}: no Ray cluster reachable there ({error}); start one with "
+            "`ray start --head --port PORT` and pass HOST:PORT"
+        ) from error
+
+
+def build_grid(algos: Sequence[str], envs: Sequence[str], seeds: Sequence[int]) -> list[RunSpec]:
+    """
+    The runs of ``algos x envs x seeds``, checked: known rl-zoo3 algorithms, registered env ids, a yaml entry in the
+    default hyper-parameter file, seeds >= 0.
+
+    :raises SuiteError: the first problem found
+    """
+    import rl_zoo3.utils
+
+    from sb3_hpg.zoo.cli import _check_env_id
+    from sb3_hpg.zoo.registration import register
+
+    register()
+    for algo in algos:
+        if algo not in rl_zoo3.utils.ALGOS:
+            raise SuiteError(f"--algos: unknown algorithm {algo!r}; valid: {', '.join(sorted(rl_zoo3.utils.ALGOS))}")
+    for env_id in envs:
+        try:
+            _check_env_id(env_id)
+        except ZooConfigError as error:
+            raise SuiteError(str(error)) from error
+    for seed in seeds:
+        if seed < 0:
+            raise SuiteError(f"--seeds: {seed} is negative (the run folder is <env>_<seed + 1>)")
+    return [RunSpec(algo, env_id, seed) for algo in algos for env_id in envs for seed in seeds]
+
+
+def _check_configs(grid: Sequence[RunSpec], train_args: Sequence[str]) -> None:
+    from sb3_hpg.zoo.cli import _has
+    from sb3_hpg.zoo.exp_manager import check_config_has_env
+    from sb3_hpg.zoo.registration import default_config
+
+    if _has(train_args, "-conf", "--conf-file"):
+        return
+    for spec in {(s.algo, s.env_id) for s in grid}:
+        path = default_config(spec[0])
+        if path is not None:
+            try:
+                check_config_has_env(str(path), spec[0], spec[1], is_atari=False)
+            except ZooConfigError as error:
+                raise SuiteError(str(error)) from error
+
+
+def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Run algos x envs x seeds rl-zoo3 trainings as Ray tasks (flags not listed go to sb3-hpg train)",
+        allow_abbrev=False,
+    )
+    parser.add_argument("--algos", nargs="+", required=True, help="rl-zoo3 algorithm names (hpg_td3, drqv2, ...)")
+    envs = parser.add_mutually_exclusive_group(required=True)
+    envs.add_argument("--envs", nargs="+", help="env ids")
+    envs.add_argument("--task-set", help=f"a named set of env ids: {', '.join(TASK_SETS)}")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (run folder <env>_<seed + 1>)")
+    parser.add_argument("-f", "--folder", default="logs", help="results folder (shared path on a cluster)")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="steps per run (default: the yaml's)")
+    parser.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N steps (model + replay buffer)")
+    parser.add_argument("--address", default=None, help="Ray cluster address HOST:PORT or 'auto' (default: local)")
+    parser.add_argument("--num-cpus", type=int, default=None, help="local Ray: CPUs it may use (default: all)")
+    parser.add_argument("--num-gpus", type=int, default=None, help="local Ray: GPUs it may use (default: all)")
+    parser.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray CPUs reserved per run (default 1)")
+    parser.add_argument("--gpus-per-run", type=float, default=0.0, help="Ray GPUs per run, a fraction allowed")
+    parser.add_argument("--max-retries", type=int, default=2, help="restarts of a failed run before giving up")
+    parser.add_argument("--no-progress", action="store_true", help="no bars: one line per state change")
+    args, train_args = parser.parse_known_args(list(argv))
+    for flag in RESERVED_TRAIN_FLAGS:
+        if any(a == flag or a.startswith(flag + "=") for a in train_args):
+            raise SuiteError(f"{flag} is set by the suite for each run (use --algos / --envs / --seeds / -f)")
+    if args.n_timesteps > 0:
+        train_args = ["-n", str(args.n_timesteps), *train_args]
+    if args.max_retries < 0 or args.cpus_per_run <= 0 or args.gpus_per_run < 0:
+        raise SuiteError("--max-retries and --gpus-per-run must be >= 0, --cpus-per-run > 0")
+    return args, train_args
+
+
+class _Display:
+    """The overall tqdm bar and one bar per running run (or plain lines with ``--no-progress``)."""
+
+    def __init__(self, total: int, quiet: bool) -> None:
+        from tqdm import tqdm
+
+        self.tqdm = tqdm
+        self.quiet = quiet
+        self.bar = None if quiet else tqdm(total=total, desc="suite", unit="run", position=0, dynamic_ncols=True)
+        self.lines: dict[str, Any] = {}
+
+    def message(self, text: str) -> None:
+        if self.quiet:
+            print(f"{PROG}: {text}", flush=True)
+        else:
+            self.tqdm.write(f"{PROG}: {text}")
+
+    def refresh(self, runs: dict[str, RunState], n_timesteps: int) -> None:
+        counts = {s: sum(r.state == s for r in runs.values()) for s in ("done", "skipped", "failed", "running")}
+        fps = sum(r.fps for r in runs.values() if r.state == "running")
+        if self.bar is None:
+            return
+        self.bar.n = counts["done"] + counts["skipped"] + counts["failed"]
+        self.bar.set_postfix_str(
+            f"done {counts['done'] + counts['skipped']} failed {counts['failed']} running {counts['running']} "
+            f"{fps:.0f} fps",
+            refresh=False,
+        )
+        self.bar.refresh()
+        for name, run in runs.items():
+            if run.state == "running" and name not in self.lines:
+                self.lines[name] = self.tqdm(
+                    total=n_timesteps if n_timesteps > 0 else None,
+                    desc=name,
+                    unit="step",
+                    position=len(self.lines) + 1,
+                    leave=False,
+                    dynamic_ncols=True,
+                )
+            if name in self.lines:
+                line = self.lines[name]
+                if run.state != "running":
+                    line.close()
+                    del self.lines[name]
+                    continue
+                line.n = run.steps
+                line.set_postfix_str(f"attempt {run.attempts} {run.fps:.0f} fps", refresh=False)
+                line.refresh()
+
+    def close(self) -> None:
+        for line in self.lines.values():
+            line.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_suite(argv: Sequence[str]) -> int:
+    """Entry point of ``sb3-hpg suite``; returns 0 when every run is done, 1 when some failed."""
+    args, train_args = parse_args(argv)
+    try:
+        envs = list(task_set(args.task_set)) if args.task_set else list(args.envs)
+    except ValueError as error:
+        raise SuiteError(f"--task-set: {error}") from error
+    grid = build_grid(args.algos, envs, args.seeds)
+    _check_configs(grid, train_args)
+    folder = Path(args.folder).resolve()
+    token_path = folder / TOKEN_FILE
+    token_path.parent.mkdir(parents=True, exist_ok=True)
+    token = uuid.uuid4().hex
+    token_path.write_text(token)
+
+    import ray
+
+    started = False
+    if args.address is not None:
+        _check_address(args.address)
+        try:
+            ray.init(address=args.address, log_to_driver=False)
+        except (ConnectionError, RuntimeError) as error:
+            raise SuiteError(f"--address {args.address}: cannot join the Ray cluster ({error})") from error
+    else:
+        ray.init(num_cpus=args.num_cpus, num_gpus=args.num_gpus, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        return _drive(grid, folder, token, args, train_args)
+    finally:
+        if started or ray.is_initialized():
+            ray.shutdown()
+
+
+def _drive(grid: list[RunSpec], folder: Path, token: str, args: argparse.Namespace, train_args: list[str]) -> int:
+    import ray
+
+    board = ray.remote(num_cpus=0)(ProgressBoard).remote()
+    task = ray.remote(run_attempt).options(
+        num_cpus=args.cpus_per_run, num_gpus=args.gpus_per_run, max_retries=0, retry_exceptions=False
+    )
+    threads = max(int(args.cpus_per_run), 1)
+    runs = {spec.name: RunState(spec) for spec in grid}
+    display = _Display(len(grid), args.no_progress)
+    pending: dict[Any, RunState] = {}
+
+    def submit(run: RunState) -> None:
+        run.attempts += 1
+        run.state = "running" if run.attempts == 1 else "retrying"
+        ref = task.remote(run.spec, str(folder), token, run.attempts, args.save_freq, train_args, board, threads)
+        pending[ref] = run
+
+    for run in runs.values():
+        marker = read_done(run.spec.run_dir(folder))
+        if marker is not None:
+            run.state, run.steps = "skipped", int(marker.get("num_timesteps", 0))
+            display.message(f"{run.spec.name}: already done ({run.spec.run_dir(folder) / DONE_FILE}), skipped")
+        else:
+            submit(run)
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            for ref in ready:
+                run = pending.pop(ref)
+                _finish(run, ref, folder, display)
+                if run.state == "retrying":
+                    if run.attempts <= args.max_retries:
+                        display.message(f"{run.spec.name}: attempt {run.attempts} failed ({run.error}); retrying")
+                        submit(run)
+                    else:
+                        run.state = "failed"
+                        display.message(
+                            f"{run.spec.name}: FAILED after {run.attempts} attempts ({run.error}); log {run.log}"
+                        )
+            for name, fields in ray.get(board.snapshot.remote()).items():
+                run = runs[name]
+                if run.state in ("running", "retrying") and fields.get("attempt", run.attempts) == run.attempts:
+                    run.steps, run.fps = int(fields.get("steps", run.steps)), float(fields.get("fps", run.fps))
+                    run.log = fields.get("log", run.log)
+                    run.state = "running"
+            display.refresh(runs, args.n_timesteps)
+    finally:
+        display.close()
+    failed = [r for r in runs.values() if r.state == "failed"]
+    done = sum(r.state in ("done", "skipped") for r in runs.values())
+    print(f"{PROG}: {done} of {len(runs)} runs done, {len(failed)} failed (results in {folder})")
+    for run in failed:
+        print(f"{PROG}: failed: {run.spec.name}: {run.error}; log: {run.log}")
+    _write_status(folder, runs)
+    return 1 if failed else 0
+
+
+def _finish(run: RunState, ref: Any, folder: Path, display: _Display) -> None:
+    """Set a run's state from its finished Ray task: done (exit 0 and a completion marker) or retrying."""
+    import ray
+
+    try:
+        result = ray.get(ref)
+    except ray.exceptions.RayError as error:  # the worker died, or the task raised (e.g. the folder check)
+        run.state, run.error = "retrying", f"{type(error).__name__}: {str(error).splitlines()[0][:300]}"
+        if isinstance(error, ray.exceptions.RayTaskError) and isinstance(error.cause, SuiteError):
+            run.state, run.error = "failed", str(error.cause)  # a folder that is not shared will not become shared
+            display.message(f"{run.spec.name}: FAILED: {run.error}")
+        return
+    run.log = result["log"]
+    if result["returncode"] == 0 and read_done(run.spec.run_dir(folder)) is not None:
+        run.state = "done"
+        display.message(f"{run.spec.name}: done on {result['host']} (attempt {run.attempts})")
+    else:
+        run.state, run.error = "retrying", f"exit status {result['returncode']}"
+
+
+def _write_status(folder: Path, runs: dict[str, RunState]) -> None:
+    status = {
+        name: {"state": r.state, "attempts": r.attempts, "error": r.error, "log": r.log, "steps": r.steps}
+        for name, r in runs.items()
+    }
+    (folder / ".sb3_hpg_suite" / "status.json").write_text(json.dumps(status, indent=1))
