@@ -22,6 +22,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import hpg_envs
 from sb3_hpg import DrQv2Encoder, HomomorphicSAC, HomomorphicTD3, LinearNormalActionNoise, NStepFrameStackReplayBuffer
+from sb3_hpg.suite.tasks import PAPER_DMC_TASKS
 from sb3_hpg.zoo import hyperparams_opt
 from sb3_hpg.zoo.exp_manager import HPGExperimentManager, ZooConfigError, check_hyperparams
 from sb3_hpg.zoo.registration import ZOO_ALGOS, default_config, hyperparams_dir, hyperparams_dir_candidates, register
@@ -31,25 +32,7 @@ from rl_zoo3.utils import ALGOS  # noqa: E402  (after register: hpg_td3 / hpg_sa
 
 REPO = Path(__file__).resolve().parents[1]
 #: SPEC section 4: the authors' configs list 19 tasks (the text says 20), minus finger turn_hard and reacher hard
-PAPER_PIXEL_TASKS = [
-    ("cartpole", "balance"),
-    ("cartpole", "balance_sparse"),
-    ("cartpole", "swingup"),
-    ("cartpole", "swingup_sparse"),
-    ("cheetah", "run"),
-    ("ball_in_cup", "catch"),
-    ("finger", "spin"),
-    ("finger", "turn_easy"),
-    ("hopper", "stand"),
-    ("hopper", "hop"),
-    ("pendulum", "swingup"),
-    ("quadruped", "walk"),
-    ("quadruped", "run"),
-    ("reacher", "easy"),
-    ("walker", "stand"),
-    ("walker", "walk"),
-    ("walker", "run"),
-]
+PAPER_PIXEL_TASKS = PAPER_DMC_TASKS
 DMC_PIXEL_IDS = [hpg_envs.dmc_env_id(d, t, pixels=True) for d, t in PAPER_PIXEL_TASKS]
 DMC_STATE_IDS = [hpg_envs.dmc_env_id(d, t) for d, t in PAPER_PIXEL_TASKS]
 PIXEL_IDS = [*DMC_PIXEL_IDS, *hpg_envs.ROTATE_IDS, "MountainCar3D-pixels-v0"]

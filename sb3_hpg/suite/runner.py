@@ -125,6 +125,8 @@ def run_attempt(
     The body of a run's Ray task: check the shared folder, start :mod:`sb3_hpg.suite.run` in a subprocess, copy its
     output to the log file, report its progress lines to the ``board`` actor, return its exit status.
     """
+    import ray
+
     check_shared_folder(Path(folder), token)
     run_dir = spec.run_dir(Path(folder))
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -134,7 +136,8 @@ def run_attempt(
     command = [sys.executable, "-u", "-m", "sb3_hpg.suite.run", str(run_dir), str(save_freq), "--", *args]
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     with open(log_path, "w") as log:
-        log.write(f"# {socket.gethostname()} pid {os.getpid()}: {' '.join(command)}\n")
+        node = ray.get_runtime_context().get_node_id()
+        log.write(f"# host {socket.gethostname()} node {node} pid {os.getpid()}: {' '.join(command)}\n")
         log.flush()
         process = subprocess.Popen(
             command,

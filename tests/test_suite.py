@@ -1,0 +1,305 @@
+"""
+``sb3-hpg suite`` for real: a local Ray with 2 CPUs, a two-node Ray cluster started on this machine, and a Ray
+worker killed in the middle of a run; tiny rl-zoo3 runs of ``MountainCar3D-v0`` (20-step episodes, a few hundred
+steps). The suite runs in a subprocess (``python -m sb3_hpg.zoo suite``), as a user runs it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("ray")
+
+from sb3_hpg.suite.run import CHECKPOINT_DIR, DONE_FILE, PID_FILE
+from sb3_hpg.suite.runner import TOKEN_FILE, WORKER_PID_FILE, SuiteError, check_shared_folder
+from sb3_hpg.zoo.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+ENV_ID = "MountainCar3D-v0"
+ALGOS = ("hpg_td3", "td3")
+SEEDS = (0, 1)
+EVAL_FREQ = 50
+TINY_TRAIN = [
+    "--eval-freq",
+    str(EVAL_FREQ),
+    "--eval-episodes",
+    "1",
+    "--env-kwargs",
+    "max_episode_steps:20",
+    "-params",
+    "learning_starts:10",
+    "batch_size:8",
+    "buffer_size:1000",
+]
+
+
+def suite_env() -> dict[str, str]:
+    env = dict(os.environ)
+    paths = [str(REPO), str(REPO / "envs"), env.get("PYTHONPATH", "")]
+    env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
+    env.setdefault("MUJOCO_GL", "egl")
+    env["OMP_NUM_THREADS"] = "1"
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    return env
+
+
+def suite_command(folder: Path, n: int, *extra: str, seeds: tuple[int, ...] = SEEDS) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "sb3_hpg.zoo",
+        "suite",
+        "--algos",
+        *ALGOS,
+        "--envs",
+        ENV_ID,
+        "--seeds",
+        *map(str, seeds),
+        "-f",
+        str(folder),
+        "-n",
+        str(n),
+        "--no-progress",
+        *extra,
+        *TINY_TRAIN,
+    ]
+
+
+def run_suite(folder: Path, n: int, *extra: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        suite_command(folder, n, *extra), capture_output=True, text=True, env=suite_env(), timeout=timeout
+    )
+    return result
+
+
+def run_dir(folder: Path, algo: str, seed: int) -> Path:
+    return folder / algo / f"{ENV_ID}_{seed + 1}"
+
+
+def assert_complete(folder: Path, n: int) -> None:
+    """Every run of the grid finished, in rl-zoo3's layout, with an evaluation at every EVAL_FREQ steps up to n."""
+    for algo in ALGOS:
+        for seed in SEEDS:
+            path = run_dir(folder, algo, seed)
+            assert json.loads((path / DONE_FILE).read_text())["num_timesteps"] == n
+            assert (path / f"{ENV_ID}.zip").is_file()
+            assert (path / ENV_ID / "config.yml").is_file()
+            args = dict(yaml.load((path / ENV_ID / "args.yml").read_text(), Loader=yaml.UnsafeLoader))
+            assert args["seed"] == seed and args["n_timesteps"] == n
+            evaluations = np.load(path / "evaluations.npz")
+            np.testing.assert_array_equal(evaluations["timesteps"], np.arange(EVAL_FREQ, n + 1, EVAL_FREQ))
+            assert np.isfinite(evaluations["results"]).all()
+            assert not (path / CHECKPOINT_DIR).exists()  # deleted once done
+
+
+@pytest.fixture(scope="module")
+def local_grid(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("suite_local")
+    result = run_suite(folder, 150, "--num-cpus", "2", "--save-freq", "50")
+    return folder, result
+
+
+def test_local_grid_completes(local_grid):
+    folder, result = local_grid
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "4 of 4 runs done, 0 failed" in result.stdout
+    assert_complete(folder, 150)
+    for algo in ALGOS:
+        for seed in SEEDS:
+            log = (run_dir(folder, algo, seed) / "suite_attempt1.log").read_text()
+            assert "[sb3-hpg suite] " in log and "Resuming" not in log
+    assert "value_equivalence_error" in (run_dir(folder, "hpg_td3", 0) / "suite_attempt1.log").read_text()
+
+
+def test_second_invocation_does_nothing_new(local_grid):
+    folder, _ = local_grid
+    models = {p: p.stat().st_mtime_ns for p in folder.glob(f"*/*/{ENV_ID}.zip")}
+    assert len(models) == 4
+    result = run_suite(folder, 150, "--num-cpus", "2", "--save-freq", "50")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert result.stdout.count("already done") == 4
+    assert {p: p.stat().st_mtime_ns for p in folder.glob(f"*/*/{ENV_ID}.zip")} == models
+    assert not list(folder.glob("*/*/suite_attempt2.log"))
+
+
+def test_report_on_suite_runs(local_grid, tmp_path):
+    folder, _ = local_grid
+    assert main(["report", "-f", str(folder), "--out", str(tmp_path), "--reps", "200"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["algos"] == sorted(ALGOS) and metrics["tasks"] == [ENV_ID] and metrics["steps"] == 150
+    assert set(metrics["improvement"]) == {"hpg_td3,td3"}
+    text = (tmp_path / "report.md").read_text()
+    assert "| hpg_td3 | 2 |" in text and "| td3 | 2 |" in text
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as stat:  # a zombie is dead
+        return stat.read().split(") ")[1][0] != "Z"
+
+
+def test_killed_worker_is_retried_and_resumed(tmp_path):
+    """SIGKILL the Ray worker of one run mid-run: it is retried from its checkpoint, every run completes."""
+    n = 600
+    process = subprocess.Popen(
+        suite_command(tmp_path, n, "--num-cpus", "2", "--save-freq", "100", "--max-retries", "2"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=suite_env(),
+    )
+    victim = run_dir(tmp_path, "hpg_td3", 0)
+    state = victim / CHECKPOINT_DIR / "state.json"
+    try:
+        deadline = time.time() + 180
+        steps = 0
+        while time.time() < deadline:
+            if state.is_file():
+                with_steps = json.loads(state.read_text())["num_timesteps"]
+                if 200 <= with_steps < n:
+                    steps = with_steps
+                    break
+            assert process.poll() is None, process.stdout.read()[-3000:]
+            time.sleep(0.05)
+        assert steps, "no checkpoint mid-run"
+        worker, trainer = int((victim / WORKER_PID_FILE).read_text()), int((victim / PID_FILE).read_text())
+        os.kill(worker, signal.SIGKILL)
+        output, _ = process.communicate(timeout=240)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, output[-4000:]
+    assert "hpg_td3/MountainCar3D-v0/seed0: attempt 1 failed" in output
+    assert "4 of 4 runs done, 0 failed" in output
+    assert not _alive(trainer)  # the training subprocess died with its worker
+    resumed = (victim / "suite_attempt2.log").read_text()
+    assert "Resuming from" in resumed and "Loading replay buffer" in resumed
+    assert_complete(tmp_path, n)
+    assert not list(tmp_path.glob("td3/*/suite_attempt2.log"))  # the other runs were not touched
+
+
+def test_failing_run_is_reported_with_its_log(tmp_path):
+    """A run that always fails (bad hyper-parameter) is retried --max-retries times, then reported failed."""
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_hpg.zoo",
+        "suite",
+        "--algos",
+        "td3",
+        "--envs",
+        ENV_ID,
+        "--seeds",
+        "0",
+        "-f",
+        str(tmp_path),
+        "-n",
+        "50",
+        "--num-cpus",
+        "1",
+        "--max-retries",
+        "1",
+        "--no-progress",
+        "-params",
+        "batch_sise:8",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=240)
+    assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
+    log = run_dir(tmp_path, "td3", 0) / "suite_attempt2.log"
+    assert f"failed: td3/MountainCar3D-v0/seed0: exit status 2; log: {log}" in result.stdout
+    assert "batch_sise" in log.read_text()
+    status = json.loads((tmp_path / ".sb3_hpg_suite" / "status.json").read_text())
+    assert status["td3/MountainCar3D-v0/seed0"]["state"] == "failed"
+    assert status["td3/MountainCar3D-v0/seed0"]["attempts"] == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def two_node_cluster(tmp_path):
+    """A Ray head (1 CPU) and a second node (1 CPU) on this machine; stopped with `ray stop --force`."""
+    ray = str(Path(sys.executable).parent / "ray")
+    port = _free_port()
+    env = suite_env()
+    common = ["--num-cpus", "1", "--num-gpus", "0", "--disable-usage-stats"]
+    try:
+        subprocess.run(
+            [ray, "start", "--head", "--port", str(port), "--include-dashboard", "false", *common],
+            check=True,
+            capture_output=True,
+            env=env,
+            timeout=120,
+        )
+        subprocess.run(
+            [ray, "start", "--address", f"127.0.0.1:{port}", *common],
+            check=True,
+            capture_output=True,
+            env=env,
+            timeout=120,
+        )
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([ray, "stop", "--force"], capture_output=True, env=env, timeout=120)
+
+
+def test_two_node_cluster_through_address(two_node_cluster, tmp_path):
+    result = run_suite(tmp_path, 100, "--address", two_node_cluster, "--save-freq", "50")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert_complete(tmp_path, 100)
+    nodes = {
+        (run_dir(tmp_path, algo, seed) / "suite_attempt1.log").read_text().split("node ")[1].split()[0]
+        for algo in ALGOS
+        for seed in SEEDS
+    }
+    assert len(nodes) == 2  # both nodes ran runs (1 CPU each, 4 runs submitted at once)
+
+
+def test_bad_input_messages(tmp_path, capsys):
+    base = ["suite", "-f", str(tmp_path), "--seeds", "0"]
+    cases = [
+        (["--algos", "hpg_td4", "--envs", ENV_ID], "unknown algorithm 'hpg_td4'"),
+        (["--algos", "td3", "--envs", "MountainCar4D-v0"], "not a registered gymnasium env id"),
+        (["--algos", "td3", "--task-set", "paper-dmc"], "unknown task set 'paper-dmc'"),
+        (["--algos", "td3", "--envs", ENV_ID, "--address", "127.0.0.1:1"], "no Ray cluster reachable"),
+        (["--algos", "td3", "--envs", ENV_ID, "--env", ENV_ID], "--env is set by the suite"),
+    ]
+    for args, message in cases:
+        assert main([*base, *args]) == 2
+        assert message in capsys.readouterr().err
+    with pytest.raises(SuiteError, match="shared path"):
+        check_shared_folder(tmp_path, "token")
+    (tmp_path / TOKEN_FILE).parent.mkdir(exist_ok=True)
+    (tmp_path / TOKEN_FILE).write_text("token")
+    check_shared_folder(tmp_path, "token")
+
+
+def test_paper_task_set():
+    import gymnasium as gym
+
+    import hpg_envs  # noqa: F401
+    from sb3_hpg.suite.tasks import task_set
+
+    tasks = task_set("paper-dmc-pixels")
+    assert len(tasks) == 17 and len(task_set("paper-dmc-pixels-aggregate")) == 15
+    assert all(task in gym.registry for task in tasks)
+    for algo_file in (REPO / "zoo_hyperparams").glob("*.yml"):
+        text = algo_file.read_text()
+        assert all(f"\n{task}:" in text for task in tasks), algo_file
