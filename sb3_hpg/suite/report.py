@@ -232,13 +232,23 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
     import matplotlib
 
     matplotlib.use("Agg", force=True)
+    import seaborn as sns
     from matplotlib import pyplot as plt
+    from matplotlib.lines import Line2D
     from rliable import plot_utils
 
+    colors = dict(zip(table.algos, sns.color_palette("colorblind", n_colors=len(table.algos)), strict=True))
+    handles = [Line2D([], [], color=colors[algo], lw=2, label=algo) for algo in table.algos]
     files = {}
     point, ci = results["_aggregate_arrays"]
     fig, _ = plot_utils.plot_interval_estimates(
-        point, ci, metric_names=list(METRIC_NAMES), algorithms=table.algos, xlabel="Normalised score"
+        point,
+        ci,
+        metric_names=list(METRIC_NAMES),
+        algorithms=table.algos,
+        colors=colors,
+        xlabel="Normalised score",
+        xlabel_y_coordinate=-0.3,
     )
     files["aggregate"] = "aggregate_metrics.png"
     fig.savefig(out_dir / files["aggregate"], bbox_inches="tight")
@@ -250,10 +260,11 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
         profiles["profiles"],
         profiles["tau"],
         performance_profile_cis=profiles["cis"],
+        colors=colors,
         ax=ax,
         xlabel=r"Normalised score ($\tau$)",
     )
-    ax.legend(table.algos, loc="upper right")
+    ax.legend(handles=handles, loc="upper right")
     files["profiles"] = "performance_profiles.png"
     fig.savefig(out_dir / files["profiles"], bbox_inches="tight")
     plt.close(fig)
@@ -274,11 +285,12 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
         curve["point"],
         curve["ci"],
         algorithms=table.algos,
+        colors=colors,
         ax=ax,
         xlabel="Agent steps",
         ylabel="IQM normalised score",
     )
-    ax.legend(table.algos)
+    ax.legend(handles=handles)
     files["sample_efficiency"] = "sample_efficiency_iqm.png"
     fig.savefig(out_dir / files["sample_efficiency"], bbox_inches="tight")
     plt.close(fig)
@@ -294,6 +306,7 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
             task_point,
             task_ci,
             algorithms=table.algos,
+            colors=colors,
             ax=ax,
             xlabel="Agent steps",
             ylabel="Mean return",
@@ -303,7 +316,7 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
         ax.set_title(task, fontsize="medium")
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    axes.flat[0].legend(table.algos, fontsize="small")
+    axes.flat[0].legend(handles=handles, fontsize="small")
     files["task_curves"] = "per_task_curves.png"
     fig.tight_layout()
     fig.savefig(out_dir / files["task_curves"], bbox_inches="tight")

@@ -1,0 +1,165 @@
+"""
+``sb3-hpg report`` on a fixture of known scores: its numbers are rliable's, called directly with the same seed;
+the IQM is also checked against its definition (scipy's 25% trimmed mean).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.stats
+
+pytest.importorskip("rliable")
+
+from rliable import library as rly
+from rliable import metrics
+
+from sb3_hpg.suite.report import load_runs, score_table
+from sb3_hpg.suite.tasks import normalise, score_range
+from sb3_hpg.zoo.cli import main
+
+TASKS = ("DMC-cartpole-swingup-v0", "DMC-pendulum-swingup-v0", "DMC-walker-walk-v0")
+ALGOS = ("drqv2", "hpg_sac", "hpg_td3", "sac")
+SEEDS = 5
+STEPS = np.array([1000, 2000, 3000, 4000])
+REPS, SEED = 300, 7
+
+
+def known_returns() -> dict[tuple[str, str, int], np.ndarray]:
+    """Returns (steps, 2 episodes) of each run: algorithm- and task-dependent levels plus noise."""
+    rng = np.random.RandomState(0)
+    out = {}
+    for a, algo in enumerate(ALGOS):
+        for t, task in enumerate(TASKS):
+            for seed in range(SEEDS):
+                level = 150.0 * (a + 1) + 80.0 * t
+                out[algo, task, seed] = level * STEPS[:, None] / STEPS[-1] + rng.normal(0, 40, (len(STEPS), 2))
+    return out
+
+
+@pytest.fixture(scope="module")
+def fixture_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("report_fixture")
+    for (algo, task, seed), results in known_returns().items():
+        run = folder / algo / f"{task}_{seed + 1}"
+        run.mkdir(parents=True)
+        np.savez(run / "evaluations.npz", timesteps=STEPS, results=results, ep_lengths=np.full(results.shape, 1000))
+    # a task that only one algorithm ran: left out, and said so
+    extra = folder / "sac" / "DMC-cheetah-run-v0_1"
+    extra.mkdir()
+    np.savez(extra / "evaluations.npz", timesteps=STEPS, results=np.ones((4, 1)), ep_lengths=np.ones((4, 1)))
+    (folder / ".sb3_hpg_suite").mkdir()  # the suite's own folder is not a run
+    return folder
+
+
+@pytest.fixture(scope="module")
+def report(fixture_folder, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report_out")
+    assert main(["report", "-f", str(fixture_folder), "--out", str(out), "--reps", str(REPS), "--seed", str(SEED)]) == 0
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def expected_final() -> dict[str, np.ndarray]:
+    returns = known_returns()
+    return {
+        algo: np.array([[returns[algo, task, s][-1].mean() / 1000.0 for task in TASKS] for s in range(SEEDS)])
+        for algo in ALGOS
+    }
+
+
+def test_report_reproduces_rliable(report):
+    _, result = report
+    assert result["algos"] == list(ALGOS) and result["tasks"] == list(TASKS) and result["steps"] == 4000
+    scores = expected_final()
+
+    def aggregate(x):
+        return np.array(
+            [
+                metrics.aggregate_iqm(x),
+                metrics.aggregate_mean(x),
+                metrics.aggregate_median(x),
+                metrics.aggregate_optimality_gap(x),
+            ]
+        )
+
+    np.random.seed(SEED)
+    point, ci = rly.get_interval_estimates(scores, aggregate, reps=REPS, random_state=np.random.RandomState(SEED))
+    for algo in ALGOS:
+        for i, name in enumerate(("IQM", "Mean", "Median", "Optimality Gap")):
+            entry = result["aggregate"][algo][name]
+            assert entry["value"] == pytest.approx(point[algo][i], abs=1e-12)
+            assert entry["ci"] == pytest.approx(ci[algo][:, i].tolist(), abs=1e-12)
+        iqm = result["aggregate"][algo]["IQM"]
+        assert iqm["value"] == pytest.approx(scipy.stats.trim_mean(scores[algo].ravel(), 0.25))
+        assert iqm["ci"][0] < iqm["value"] < iqm["ci"][1]
+    # the levels grow with the algorithm's index: the order is recovered
+    iqms = [result["aggregate"][algo]["IQM"]["value"] for algo in ALGOS]
+    assert iqms == sorted(iqms)
+
+    pairs = {f"{x},{y}": (scores[x], scores[y]) for x in ("hpg_sac", "hpg_td3") for y in ("drqv2", "sac")}
+    np.random.seed(SEED)
+    prob, prob_ci = rly.get_interval_estimates(
+        pairs, metrics.probability_of_improvement, reps=REPS, random_state=np.random.RandomState(SEED)
+    )
+    assert set(result["improvement"]) == set(pairs)
+    for pair in pairs:
+        assert result["improvement"][pair]["value"] == pytest.approx(prob[pair])
+        assert result["improvement"][pair]["ci"] == pytest.approx(np.ravel(prob_ci[pair]).tolist())
+    assert result["improvement"]["hpg_td3,drqv2"]["value"] > 0.9  # 450 higher level, noise 40
+    assert result["improvement"]["hpg_sac,sac"]["value"] < 0.1
+
+
+def test_report_files(report, fixture_folder):
+    out, _ = report
+    text = (out / "report.md").read_text()
+    for name in (
+        "aggregate_metrics.png",
+        "performance_profiles.png",
+        "probability_of_improvement.png",
+        "sample_efficiency_iqm.png",
+        "per_task_curves.png",
+    ):
+        assert f"]({name})" in text
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert "Left out (not run by every algorithm): sac/DMC-cheetah-run-v0." in text
+    assert "| hpg_td3 | 5 | 5 | 5 |" in text
+
+
+def test_score_table_curves(fixture_folder):
+    table = score_table(load_runs(fixture_folder))
+    np.testing.assert_array_equal(table.curve_steps, STEPS)
+    returns = known_returns()
+    assert table.curves["hpg_sac"].shape == (SEEDS, len(TASKS), len(STEPS))
+    np.testing.assert_allclose(table.curves["hpg_sac"][2, 1], returns["hpg_sac", TASKS[1], 2].mean(axis=1) / 1000)
+    # --at: the last evaluation at or before
+    early = score_table(load_runs(fixture_folder), at=2500)
+    assert early.steps == 2500
+    np.testing.assert_allclose(early.final["sac"][0, 0], returns["sac", TASKS[0], 0][1].mean() / 1000)
+
+
+def test_normalisation():
+    assert score_range("DMC-cheetah-run-pixels-v0") == (0.0, 1000.0)
+    assert normalise("Rotate-box-easy-v0", -250.0) == pytest.approx(0.75)
+    assert normalise("MountainCar3D-v0", 50.0) == pytest.approx(0.5)
+    with pytest.raises(KeyError, match="SCORE_RANGES"):
+        score_range("CartPole-v1")
+
+
+def test_report_errors(tmp_path, capsys):
+    assert main(["report", "-f", str(tmp_path)]) == 2
+    assert "no rl-zoo3 runs with evaluations" in capsys.readouterr().err
+    assert main(["report", "-f", str(tmp_path / "missing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    run = tmp_path / "td3" / "CartPole-v1_1"
+    run.mkdir(parents=True)
+    np.savez(run / "evaluations.npz", timesteps=STEPS, results=np.ones((4, 1)), ep_lengths=np.ones((4, 1)))
+    assert main(["report", "-f", str(tmp_path)]) == 2
+    assert "no score normalisation for CartPole-v1" in capsys.readouterr().err
+
+
+def test_report_reads_a_path(fixture_folder):
+    assert isinstance(load_runs(Path(fixture_folder), algos=["sac"])[0].path, Path)
+    assert {r.env_id for r in load_runs(fixture_folder, envs=["DMC-walker-walk-v0"])} == {"DMC-walker-walk-v0"}
