@@ -13,6 +13,7 @@
     sb3-hpg hyperparams    [ALGO]                    # where the default yaml files are
     sb3-hpg suite          --algos A.. --envs E.. --seeds S.. [-f DIR] [--address HOST:PORT] [train flags]
     sb3-hpg report         -f DIR [--out DIR]        # rliable metrics and figures of the runs in DIR
+    sb3-hpg visualize      --run DIR [--out DIR]     # the learned abstraction of a hpg_td3 / hpg_sac run
 
 Every flag goes to rl-zoo3 unchanged, with these additions:
 
@@ -408,6 +409,12 @@ def cmd_report(args: list[str]) -> int:
     return report_main(args)
 
 
+def cmd_visualize(args: list[str]) -> int:
+    from sb3_hpg.suite.visualize import main as visualize_main
+
+    return visualize_main(args)
+
+
 COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "train": (cmd_train, "train an agent (rl_zoo3.train)"),
     "optimize": (cmd_optimize, "hyper-parameter search with Optuna (rl_zoo3.train -optimize)"),
@@ -422,6 +429,7 @@ COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "hyperparams": (cmd_hyperparams, "print the paths of the default yaml files"),
     "suite": (cmd_suite, "a grid algos x envs x seeds of train runs as Ray tasks, resumable (sb3_hpg.suite)"),
     "report": (cmd_report, "rliable report (IQM, profiles, P(improvement), curves) of a -f folder"),
+    "visualize": (cmd_visualize, "figures of a DHPG run's learned abstraction (PCA of s and f(s), Q, Q_bar)"),
 }
 
 

@@ -1,0 +1,108 @@
+"""``sb3-hpg visualize`` on a tiny HomomorphicSAC / HomomorphicTD3 run of ``MountainCar3D-v0`` (a few hundred steps)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_hpg.suite.visualize import pca, value_equivalence_curve
+from sb3_hpg.zoo.cli import main
+
+ENV_ID = "MountainCar3D-v0"
+
+
+def train(folder, algo: str, tb=None) -> str:
+    args = [
+        "train",
+        "--algo",
+        algo,
+        "--env",
+        ENV_ID,
+        "-f",
+        str(folder),
+        "-n",
+        "200",
+        "--seed",
+        "0",
+        "--log-interval",
+        "1",
+        "--eval-freq",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--env-kwargs",
+        "max_episode_steps:20",
+        "-params",
+        "learning_starts:10",
+        "batch_size:8",
+        "buffer_size:500",
+        *(["lifting_samples:4", "diagnostics_interval:4"] if algo == "hpg_sac" else []),
+        *(["-tb", str(tb)] if tb else []),
+    ]
+    output = io.StringIO()
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        with contextlib.redirect_stdout(output):
+            assert main(args) == 0
+    finally:
+        th.set_num_threads(threads)
+    return output.getvalue()
+
+
+@pytest.mark.parametrize("algo", ["hpg_sac", "hpg_td3"])
+def test_visualize_tiny_run(tmp_path, algo):
+    tb = tmp_path / "tb" if algo == "hpg_sac" else None
+    output = train(tmp_path, algo, tb)
+    run = tmp_path / algo / f"{ENV_ID}_1"
+    if algo == "hpg_td3":  # no tensorboard: the curve comes from the SB3 tables of a log file
+        (run / "suite_attempt1.log").write_text(output)
+    out = tmp_path / "figures"
+    args = ["visualize", "--run", str(run), "--out", str(out), "--steps", "150", "--trajectory-length", "30"]
+    assert main([*args, *(["--tb", str(tb)] if tb else [])]) == 0
+    for name in ("latent_pca.png", "latent_trajectories.png", "value_equivalence_error.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    data = np.load(out / "latents.npz")
+    assert data["states"].shape == (150, 4)  # MountainCar3D: s = E(o) = o (flatten)
+    assert data["abstract_states"].shape[0] == 150 and np.isfinite(data["q"]).all() and np.isfinite(data["q_bar"]).all()
+    assert data["trajectory_0"].shape[1] == data["abstract_states"].shape[1]
+
+    # Q and Q_bar are the model's: recompute them from the saved s and actions
+    from sb3_hpg import HomomorphicSAC, HomomorphicTD3
+
+    model = {"hpg_sac": HomomorphicSAC, "hpg_td3": HomomorphicTD3}[algo].load(run / f"{ENV_ID}.zip", device="cpu")
+    with th.no_grad():
+        states = th.as_tensor(data["states"])
+        actions = th.as_tensor(model.policy.scale_action(data["actions"]), dtype=th.float32)
+        q = model.policy.q_values(model.policy.critic, states, actions)[0].numpy().ravel()
+        abstract = model.homomorphism.encode_state(states)
+        q_bar = model.abstract_critic.q1_forward(abstract, model.homomorphism.encode_action(states, actions))
+    np.testing.assert_allclose(data["q"], q, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(data["q_bar"], q_bar.numpy().ravel(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(data["abstract_states"], abstract.numpy(), rtol=1e-5, atol=1e-6)
+
+    # the value-equivalence curve: every logged value, at its step
+    steps, values, source = value_equivalence_curve(run, tb)
+    rows = [line.split("|") for line in output.splitlines() if line.startswith("|")]
+    logged = [float(row[2]) for row in rows if len(row) > 2 and row[1].strip() == "value_equivalence_error"]
+    assert len(values) == len(logged) > 0
+    np.testing.assert_allclose(values, logged, rtol=5e-3)  # stdout shows 3 significant digits
+    assert np.all(np.diff(steps) > 0) and steps[-1] <= 200
+    assert source == (str(tb) if tb else "logs")
+
+
+def test_pca_and_errors(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(500, 3)) * np.array([5.0, 1.0, 0.1])
+    mean, axes, ratio = pca(points)
+    np.testing.assert_allclose(mean, points.mean(axis=0))
+    assert abs(axes[0] @ np.array([1.0, 0, 0])) > 0.99 and ratio[0] > 0.9
+    assert main(["visualize", "--run", str(tmp_path / "td3" / f"{ENV_ID}_1")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    (tmp_path / "td3" / f"{ENV_ID}_1").mkdir(parents=True)
+    assert main(["visualize", "--run", str(tmp_path / "td3" / f"{ENV_ID}_1")]) == 2
+    assert "has no learned homomorphism" in capsys.readouterr().err
