@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from suite_helpers import ENV_ID, tiny_train_flags
 
 pytest.importorskip("ray")
 
@@ -26,22 +27,10 @@ from sb3_hpg.suite.runner import TOKEN_FILE, WORKER_PID_FILE, SuiteError, check_
 from sb3_hpg.zoo.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
-ENV_ID = "MountainCar3D-v0"
 ALGOS = ("hpg_td3", "td3")
 SEEDS = (0, 1)
 EVAL_FREQ = 50
-TINY_TRAIN = [
-    "--eval-freq",
-    str(EVAL_FREQ),
-    "--eval-episodes",
-    "1",
-    "--env-kwargs",
-    "max_episode_steps:20",
-    "-params",
-    "learning_starts:10",
-    "batch_size:8",
-    "buffer_size:1000",
-]
+TINY_TRAIN = tiny_train_flags(EVAL_FREQ)
 
 
 def suite_env() -> dict[str, str]:

@@ -8,11 +8,10 @@ import io
 import numpy as np
 import pytest
 import torch as th
+from suite_helpers import ENV_ID, tiny_train_flags
 
 from sb3_hpg.suite.visualize import pca, value_equivalence_curve
 from sb3_hpg.zoo.cli import main
-
-ENV_ID = "MountainCar3D-v0"
 
 
 def train(folder, algo: str, tb=None) -> str:
@@ -30,16 +29,7 @@ def train(folder, algo: str, tb=None) -> str:
         "0",
         "--log-interval",
         "1",
-        "--eval-freq",
-        "100",
-        "--eval-episodes",
-        "1",
-        "--env-kwargs",
-        "max_episode_steps:20",
-        "-params",
-        "learning_starts:10",
-        "batch_size:8",
-        "buffer_size:500",
+        *tiny_train_flags(100, buffer_size=500),
         *(["lifting_samples:4", "diagnostics_interval:4"] if algo == "hpg_sac" else []),
         *(["-tb", str(tb)] if tb else []),
     ]
