@@ -7,6 +7,10 @@ Learning curves of DHPG against its SB3 baselines on the same task, seeds, steps
 Runs go two at a time (one torch thread each). Writes ``benchmarks/results/<name>.json`` (every evaluation of
 every run) and ``<name>.png`` (mean and 95% bootstrap CI over seeds), prints the final returns with the
 IQM over seeds and its 95% CI (rliable).
+
+For new comparisons use ``sb3-hpg suite`` (rl-zoo3 runs as Ray tasks, resumable, on one machine or a cluster) and
+``sb3-hpg report`` (rliable metrics and figures of its folder): see README, "Comparisons: suite and report". This
+script stays for the result files in ``benchmarks/results`` made with it.
 """
 
 import argparse

@@ -7,6 +7,8 @@ Markdown tables (and optional plots) from the JSON files of ``learning_curves.py
 
 Reads finished (``<name>.json``) and unfinished (``<name>.partial.json``) result files alike, so a batch that is
 still running can be summarised; the IQM over seeds and its 95% CI come from rliable.
+
+For runs of ``sb3-hpg suite`` / ``sb3-hpg train`` (rl-zoo3's layout) use ``sb3-hpg report`` instead.
 """
 
 import argparse

@@ -179,6 +179,11 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
     assert "Resuming from" in resumed and "Loading replay buffer" in resumed
     assert_complete(tmp_path, n)
     assert not list(tmp_path.glob("td3/*/suite_attempt2.log"))  # the other runs were not touched
+    from sb3_hpg import HomomorphicTD3
+
+    model = HomomorphicTD3.load(victim / f"{ENV_ID}.zip", device="cpu")
+    # the exploration noise schedule went on from the checkpoint (one call per step, n in all), not from scratch
+    assert model.num_timesteps == n and model.action_noise.n_calls == n
 
 
 def test_failing_run_is_reported_with_its_log(tmp_path):
