@@ -43,7 +43,7 @@ def suite_env() -> dict[str, str]:
     return env
 
 
-def suite_command(folder: Path, n: int, *extra: str, seeds: tuple[int, ...] = SEEDS) -> list[str]:
+def suite_command(folder: Path, n: int, *extra: str, progress: bool = False) -> list[str]:
     return [
         sys.executable,
         "-m",
@@ -54,22 +54,20 @@ def suite_command(folder: Path, n: int, *extra: str, seeds: tuple[int, ...] = SE
         "--envs",
         ENV_ID,
         "--seeds",
-        *map(str, seeds),
+        *map(str, SEEDS),
         "-f",
         str(folder),
         "-n",
         str(n),
-        "--no-progress",
+        *([] if progress else ["--no-progress"]),
         *extra,
         *TINY_TRAIN,
     ]
 
 
-def run_suite(folder: Path, n: int, *extra: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        suite_command(folder, n, *extra), capture_output=True, text=True, env=suite_env(), timeout=timeout
-    )
-    return result
+def run_suite(folder: Path, n: int, *extra: str, progress: bool = False) -> subprocess.CompletedProcess:
+    command = suite_command(folder, n, *extra, progress=progress)
+    return subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=240)
 
 
 def run_dir(folder: Path, algo: str, seed: int) -> Path:
@@ -95,7 +93,7 @@ def assert_complete(folder: Path, n: int) -> None:
 @pytest.fixture(scope="module")
 def local_grid(tmp_path_factory):
     folder = tmp_path_factory.mktemp("suite_local")
-    result = run_suite(folder, 150, "--num-cpus", "2", "--save-freq", "50")
+    result = run_suite(folder, 150, "--num-cpus", "2", "--save-freq", "50", progress=True)
     return folder, result
 
 
@@ -103,6 +101,9 @@ def test_local_grid_completes(local_grid):
     folder, result = local_grid
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "4 of 4 runs done, 0 failed" in result.stdout
+    # the bars: overall (runs done / failed / running, steps per second) and one per running run
+    assert "suite: 100%" in result.stderr and "done 4 failed 0 running 0" in result.stderr
+    assert "hpg_td3/MountainCar3D-v0/seed0" in result.stderr and " fps" in result.stderr
     assert_complete(folder, 150)
     for algo in ALGOS:
         for seed in SEEDS:
@@ -275,6 +276,8 @@ def test_bad_input_messages(tmp_path, capsys):
         (["--algos", "td3", "--envs", ENV_ID, "--address", "127.0.0.1:1"], "no Ray cluster reachable"),
         (["--algos", "td3", "--envs", ENV_ID, "--env", ENV_ID], "--env is set by the suite"),
     ]
+    assert main(["suite", "-h"]) == 0
+    assert "--max-retries" in capsys.readouterr().out
     for args, message in cases:
         assert main([*base, *args]) == 2
         assert message in capsys.readouterr().err

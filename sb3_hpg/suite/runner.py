@@ -300,7 +300,7 @@ class _Display:
                     total=n_timesteps if n_timesteps > 0 else None,
                     desc=name,
                     unit="step",
-                    position=len(self.lines) + 1,
+                    position=min(set(range(1, len(self.lines) + 2)) - {abs(line.pos) for line in self.lines.values()}),
                     leave=False,
                     dynamic_ncols=True,
                 )
@@ -323,7 +323,10 @@ class _Display:
 
 def run_suite(argv: Sequence[str]) -> int:
     """Entry point of ``sb3-hpg suite``; returns 0 when every run is done, 1 when some failed."""
-    args, train_args = parse_args(argv)
+    try:
+        args, train_args = parse_args(argv)
+    except SystemExit as exit_:  # -h, or an argparse error (already printed)
+        return int(exit_.code or 0)
     try:
         envs = list(task_set(args.task_set)) if args.task_set else list(args.envs)
     except ValueError as error:
