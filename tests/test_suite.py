@@ -121,6 +121,9 @@ def test_second_invocation_does_nothing_new(local_grid):
     assert result.stdout.count("already done") == 4
     assert {p: p.stat().st_mtime_ns for p in folder.glob(f"*/*/{ENV_ID}.zip")} == models
     assert not list(folder.glob("*/*/suite_attempt2.log"))
+    # asked for more steps: still skipped (the marker decides), and said so
+    result = run_suite(folder, 300, "--num-cpus", "2")
+    assert result.returncode == 0 and result.stdout.count("with 150 steps, not -n 300") == 4
 
 
 def test_report_on_suite_runs(local_grid, tmp_path):

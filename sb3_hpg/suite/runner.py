@@ -339,7 +339,10 @@ def run_suite(argv: Sequence[str]) -> int:
     token = uuid.uuid4().hex
     token_path.write_text(token)
 
-    import ray
+    try:
+        import ray
+    except ImportError as error:
+        raise SuiteError(f"Ray is not installed ({error}): pip install 'sb3_hpg[suite]' (or -e '.[suite]')") from error
 
     started = False
     if args.address is not None:
@@ -380,7 +383,11 @@ def _drive(grid: list[RunSpec], folder: Path, token: str, args: argparse.Namespa
         marker = read_done(run.spec.run_dir(folder))
         if marker is not None:
             run.state, run.steps = "skipped", int(marker.get("num_timesteps", 0))
-            display.message(f"{run.spec.name}: already done ({run.spec.run_dir(folder) / DONE_FILE}), skipped")
+            path = run.spec.run_dir(folder) / DONE_FILE
+            other = f" with {run.steps} steps, not -n {args.n_timesteps}: delete it to train again" * (
+                args.n_timesteps > 0 and run.steps != args.n_timesteps
+            )
+            display.message(f"{run.spec.name}: already done ({path}{other}), skipped")
         else:
             submit(run)
     try:
