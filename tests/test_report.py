@@ -140,6 +140,20 @@ def test_score_table_curves(fixture_folder):
     np.testing.assert_allclose(early.final["sac"][0, 0], returns["sac", TASKS[0], 0][1].mean() / 1000)
 
 
+def test_curves_of_runs_with_other_evaluation_steps(tmp_path):
+    """Evaluations at other steps: the curve steps are all of them, each run at its last evaluation before."""
+    for algo, steps in (("hpg_td3", [1000, 2000, 3000]), ("td3", [1500, 3000])):
+        run = tmp_path / algo / "DMC-cartpole-swingup-v0_1"
+        run.mkdir(parents=True)
+        results = np.array(steps, dtype=float)[:, None] / 10  # return = steps / 10
+        np.savez(run / "evaluations.npz", timesteps=steps, results=results, ep_lengths=np.ones_like(results))
+    table = score_table(load_runs(tmp_path))
+    np.testing.assert_array_equal(table.curve_steps, [1500, 2000, 3000])
+    np.testing.assert_allclose(table.returns["hpg_td3"][0, 0], [100, 200, 300])
+    np.testing.assert_allclose(table.returns["td3"][0, 0], [150, 150, 300])
+    assert main(["report", "-f", str(tmp_path), "--reps", "100"]) == 0
+
+
 def test_normalisation():
     assert score_range("DMC-cheetah-run-pixels-v0") == (0.0, 1000.0)
     assert normalise("Rotate-box-easy-v0", -250.0) == pytest.approx(0.75)

@@ -16,8 +16,10 @@ return / 1000, others documented there), and writes ``DIR/report.md``, ``DIR/met
 - performance profiles (``rliable.library.create_performance_profile``, ``plot_performance_profiles``);
 - probability of improvement of each DHPG variant (an algorithm named ``hpg_*``) over each other algorithm
   (``rliable.metrics.probability_of_improvement``, ``plot_probability_of_improvement``);
-- sample-efficiency curves: IQM of the normalised score at each evaluation step common to all runs
-  (``plot_sample_efficiency_curve``), and per-task curves: mean return over seeds with its bootstrap 95% CI.
+- sample-efficiency curves: IQM of the normalised score at each evaluation step (of any run, from the latest
+  first evaluation to ``--at``; each run contributes its last evaluation at or before the step: the runs'
+  own steps when they share an evaluation frequency) (``plot_sample_efficiency_curve``), and per-task curves:
+  mean return over seeds with its bootstrap 95% CI.
 
 The numbers are rliable's: the report only arranges the scores into rliable's ``(runs x tasks [x steps])``
 matrices. Tasks are those every algorithm has runs on (others are listed and left out); an algorithm with more
@@ -136,8 +138,9 @@ def score_table(runs: Sequence[EvalRun], at: int | None = None) -> ScoreTable:
         raise ReportError(f"no env has runs of every algorithm ({', '.join(algos)}): {', '.join(left_out)}")
     kept = [r for (a, e), rs in by_algo_task.items() if e in tasks for r in rs]
     steps = int(min(r.timesteps[-1] for r in kept)) if at is None else int(at)
-    common = sorted(set.intersection(*(set(r.timesteps.tolist()) for r in kept)))
-    curve_steps = np.array([t for t in common if t <= steps], dtype=np.int64)
+    first = max(int(r.timesteps[0]) for r in kept)
+    every = sorted(set().union(*(r.timesteps.tolist() for r in kept)))
+    curve_steps = np.array([t for t in every if first <= t <= steps] or [steps], dtype=np.int64)
     final, curves, returns = {}, {}, {}
     for algo in algos:
         k = min(len(by_algo_task[(algo, task)]) for task in tasks)
@@ -369,8 +372,8 @@ def _markdown(folder: Path, table: ScoreTable, results: dict[str, Any], files: d
         "",
         "## Sample efficiency",
         "",
-        "IQM of the normalised score at each evaluation step common to all runs (frames = agent steps x action "
-        "repeat).",
+        "IQM of the normalised score at each evaluation step, each run's last evaluation at or before it (frames = "
+        "agent steps x action repeat).",
         "",
         f"![sample efficiency]({files['sample_efficiency']})",
         "",

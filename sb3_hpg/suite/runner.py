@@ -76,7 +76,7 @@ class RunState:
     """What the driver knows about one run."""
 
     spec: RunSpec
-    state: str = "pending"  # pending, running, retrying, done, skipped, failed
+    state: str = "pending"  # pending, queued (submitted to Ray), running, retrying, done, skipped, failed
     attempts: int = 0
     steps: int = 0
     fps: float = 0.0
@@ -147,7 +147,7 @@ def run_attempt(
             env=env,
             preexec_fn=_die_with_parent,
         )
-        board.update.remote(spec.name, state="running", attempt=attempt, log=str(log_path))
+        board.update.remote(spec.name, state="running", attempt=attempt, log=str(log_path), steps=0, fps=0.0)
         assert process.stdout is not None
         for line in process.stdout:
             log.write(line)
@@ -283,14 +283,16 @@ class _Display:
             self.tqdm.write(f"{PROG}: {text}")
 
     def refresh(self, runs: dict[str, RunState], n_timesteps: int) -> None:
-        counts = {s: sum(r.state == s for r in runs.values()) for s in ("done", "skipped", "failed", "running")}
+        counts = {
+            s: sum(r.state == s for r in runs.values()) for s in ("done", "skipped", "failed", "running", "queued")
+        }
         fps = sum(r.fps for r in runs.values() if r.state == "running")
         if self.bar is None:
             return
         self.bar.n = counts["done"] + counts["skipped"] + counts["failed"]
         self.bar.set_postfix_str(
             f"done {counts['done'] + counts['skipped']} failed {counts['failed']} running {counts['running']} "
-            f"{fps:.0f} fps",
+            f"queued {counts['queued']} {fps:.0f} fps",
             refresh=False,
         )
         self.bar.refresh()
@@ -375,7 +377,7 @@ def _drive(grid: list[RunSpec], folder: Path, token: str, args: argparse.Namespa
 
     def submit(run: RunState) -> None:
         run.attempts += 1
-        run.state = "running" if run.attempts == 1 else "retrying"
+        run.state = "queued"  # "running" once its task reports that it started
         ref = task.remote(run.spec, str(folder), token, run.attempts, args.save_freq, train_args, board, threads)
         pending[ref] = run
 
@@ -407,8 +409,8 @@ def _drive(grid: list[RunSpec], folder: Path, token: str, args: argparse.Namespa
                         )
             for name, fields in ray.get(board.snapshot.remote()).items():
                 run = runs[name]
-                if run.state in ("running", "retrying") and fields.get("attempt", run.attempts) == run.attempts:
-                    run.steps, run.fps = int(fields.get("steps", run.steps)), float(fields.get("fps", run.fps))
+                if run.state in ("queued", "running") and fields.get("attempt") == run.attempts:
+                    run.steps, run.fps = int(fields.get("steps", 0)), float(fields.get("fps", 0.0))
                     run.log = fields.get("log", run.log)
                     run.state = "running"
             display.refresh(runs, args.n_timesteps)
