@@ -163,7 +163,7 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
         while time.time() < deadline:
             if state.is_file():
                 with_steps = json.loads(state.read_text())["num_timesteps"]
-                if 200 <= with_steps < n:
+                if 200 <= with_steps <= 300:  # well before the end: the worker is still this run's
                     steps = with_steps
                     break
             assert process.poll() is None, process.stdout.read()[-3000:]
