@@ -235,6 +235,8 @@ def _free_port() -> int:
 def two_node_cluster(tmp_path):
     """A Ray head (1 CPU) and a second node (1 CPU) on this machine; stopped with `ray stop --force`."""
     ray = str(Path(sys.executable).parent / "ray")
+    if not Path(ray).is_file():
+        pytest.skip(f"no ray command next to {sys.executable}")
     port = _free_port()
     env = suite_env()
     common = ["--num-cpus", "1", "--num-gpus", "0", "--disable-usage-stats"]
