@@ -17,7 +17,7 @@ pytest.importorskip("rliable")
 from rliable import library as rly
 from rliable import metrics
 
-from sb3_hpg.suite.report import load_runs, score_table
+from sb3_hpg.suite.report import _x_axis, load_runs, score_table
 from sb3_hpg.suite.tasks import normalise, score_range
 from sb3_hpg.zoo.cli import main
 
@@ -131,6 +131,11 @@ def test_report_files(report, fixture_folder):
 def test_score_table_curves(fixture_folder):
     table = score_table(load_runs(fixture_folder))
     np.testing.assert_array_equal(table.curve_steps, STEPS)
+    # hpg_envs dm_control envs repeat each action twice: the curves' x axis is in frames
+    assert table.frames_per_step == 2
+    x, label = _x_axis(table)
+    np.testing.assert_array_equal(x, 2 * STEPS)
+    assert label == "Frames (2 per agent step)"
     returns = known_returns()
     assert table.curves["hpg_sac"].shape == (SEEDS, len(TASKS), len(STEPS))
     np.testing.assert_allclose(table.curves["hpg_sac"][2, 1], returns["hpg_sac", TASKS[1], 2].mean(axis=1) / 1000)
@@ -152,6 +157,12 @@ def test_curves_of_runs_with_other_evaluation_steps(tmp_path):
     np.testing.assert_allclose(table.returns["hpg_td3"][0, 0], [100, 200, 300])
     np.testing.assert_allclose(table.returns["td3"][0, 0], [150, 150, 300])
     assert main(["report", "-f", str(tmp_path), "--reps", "100"]) == 0
+    # a run with action_repeat 4 in its args.yml: no common frame count, the x axis stays in agent steps
+    (tmp_path / "td3" / "DMC-cartpole-swingup-v0_1" / "DMC-cartpole-swingup-v0").mkdir()
+    args = tmp_path / "td3" / "DMC-cartpole-swingup-v0_1" / "DMC-cartpole-swingup-v0" / "args.yml"
+    args.write_text("!!python/object/apply:collections.OrderedDict\n- - - env_kwargs\n    - action_repeat: 4\n")
+    table = score_table(load_runs(tmp_path))
+    assert table.frames_per_step is None and _x_axis(table)[1] == "Agent steps (action repeats differ)"
 
 
 def test_normalisation():

@@ -131,6 +131,9 @@ def test_report_on_suite_runs(local_grid, tmp_path):
     assert main(["report", "-f", str(folder), "--out", str(tmp_path), "--reps", "200"]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["algos"] == sorted(ALGOS) and metrics["tasks"] == [ENV_ID] and metrics["steps"] == 150
+    from sb3_hpg.suite.report import load_runs
+
+    assert {run.action_repeat for run in load_runs(folder)} == {1}  # 3D Mountain Car: no action repeat
     assert set(metrics["improvement"]) == {"hpg_td3,td3"}
     text = (tmp_path / "report.md").read_text()
     assert "| hpg_td3 | 2 |" in text and "| td3 | 2 |" in text

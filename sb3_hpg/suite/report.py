@@ -40,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_hpg.suite.tasks import normalise
+from sb3_hpg.suite.tasks import action_repeat, normalise
+from sb3_hpg.zoo.cli import _trained_env_kwargs
 from sb3_hpg.zoo.exp_manager import ZooConfigError
 
 PROG = "sb3-hpg report"
@@ -61,6 +62,7 @@ class EvalRun:
     path: Path
     timesteps: np.ndarray
     returns: np.ndarray
+    action_repeat: int = 1
 
     def score_at(self, steps: int) -> float:
         """Mean return of the last evaluation at or before ``steps``."""
@@ -96,7 +98,8 @@ def load_runs(folder: Path, algos: Sequence[str] | None = None, envs: Sequence[s
             continue
         order = np.argsort(timesteps, kind="stable")
         returns = results.reshape(len(timesteps), -1).mean(axis=1)
-        runs.append(EvalRun(algo, env_id, int(run_id), path.parent, timesteps[order], returns[order]))
+        repeat = action_repeat(env_id, _trained_env_kwargs(path.parent / env_id))
+        runs.append(EvalRun(algo, env_id, int(run_id), path.parent, timesteps[order], returns[order], repeat))
     if not runs:
         raise ReportError(
             f"-f {folder}: no rl-zoo3 runs with evaluations (expected {folder}/<algo>/<env>_<id>/evaluations.npz"
@@ -118,6 +121,7 @@ class ScoreTable:
     curves: dict[str, np.ndarray]
     returns: dict[str, np.ndarray]  # raw returns (runs, tasks, T), for the per-task curves
     left_out: list[str]
+    frames_per_step: int | None  # the action repeat shared by every run (None: they differ)
 
 
 def score_table(runs: Sequence[EvalRun], at: int | None = None) -> ScoreTable:
@@ -152,7 +156,9 @@ def score_table(runs: Sequence[EvalRun], at: int | None = None) -> ScoreTable:
         ).reshape(k, len(tasks), len(curve_steps))
         returns[algo] = raw
         curves[algo] = np.stack([normalise(task, raw[:, j]) for j, task in enumerate(tasks)], axis=1)
-    return ScoreTable(algos, tasks, steps, curve_steps, final, curves, returns, left_out)
+    repeats = {r.action_repeat for r in kept}
+    frames_per_step = repeats.pop() if len(repeats) == 1 else None
+    return ScoreTable(algos, tasks, steps, curve_steps, final, curves, returns, left_out, frames_per_step)
 
 
 def _seeded(seed: int) -> np.random.RandomState:
@@ -282,15 +288,16 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
         plt.close(fig)
 
     curve = results["iqm_curve"]
+    x, x_label = _x_axis(table)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     plot_utils.plot_sample_efficiency_curve(
-        curve["steps"],
+        x,
         curve["point"],
         curve["ci"],
         algorithms=table.algos,
         colors=colors,
         ax=ax,
-        xlabel="Agent steps",
+        xlabel=x_label,
         ylabel="IQM normalised score",
     )
     ax.legend(handles=handles)
@@ -305,13 +312,13 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
     for ax, task in zip(axes.flat, table.tasks, strict=False):
         task_point, task_ci = results["task_curves"][task]
         plot_utils.plot_sample_efficiency_curve(
-            curve["steps"],
+            x,
             task_point,
             task_ci,
             algorithms=table.algos,
             colors=colors,
             ax=ax,
-            xlabel="Agent steps",
+            xlabel=x_label,
             ylabel="Mean return",
             labelsize="medium",
             ticklabelsize="small",
@@ -325,6 +332,15 @@ def _figures(table: ScoreTable, results: dict[str, Any], out_dir: Path) -> dict[
     fig.savefig(out_dir / files["task_curves"], bbox_inches="tight")
     plt.close(fig)
     return files
+
+
+def _x_axis(table: ScoreTable) -> tuple[np.ndarray, str]:
+    """The curves' x values and label: frames when every run has the same action repeat, else agent steps."""
+    if table.frames_per_step is None:
+        return table.curve_steps, "Agent steps (action repeats differ)"
+    if table.frames_per_step == 1:
+        return table.curve_steps, "Frames (= agent steps)"
+    return table.curve_steps * table.frames_per_step, f"Frames ({table.frames_per_step} per agent step)"
 
 
 def _interval(entry: dict[str, Any]) -> str:
@@ -372,8 +388,8 @@ def _markdown(folder: Path, table: ScoreTable, results: dict[str, Any], files: d
         "",
         "## Sample efficiency",
         "",
-        "IQM of the normalised score at each evaluation step, each run's last evaluation at or before it (frames = "
-        "agent steps x action repeat).",
+        "IQM of the normalised score at each evaluation step, each run's last evaluation at or before it; x axis: "
+        "frames (agent steps x the action repeat of the runs' envs, when they share one).",
         "",
         f"![sample efficiency]({files['sample_efficiency']})",
         "",

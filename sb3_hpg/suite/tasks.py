@@ -96,3 +96,34 @@ def normalise(env_id: str, returns: float | object) -> object:
     """Returns of ``env_id`` as normalised scores ``(return - min) / (max - min)`` (see :func:`score_range`)."""
     low, high = score_range(env_id)
     return (returns - low) / (high - low)  # type: ignore[operator]
+
+
+def action_repeat(env_id: str, env_kwargs: dict | None = None) -> int:
+    """
+    Frames per agent step of ``env_id``: ``env_kwargs["action_repeat"]`` if given, else the default of the env
+    constructor's ``action_repeat`` argument (hpg_envs dm_control and Rotate Suite envs: 2), else 1.
+
+    :param env_id: a registered env id
+    :param env_kwargs: the env kwargs of the run
+    """
+    import inspect
+
+    import gymnasium as gym
+
+    if env_kwargs and "action_repeat" in env_kwargs:
+        return int(env_kwargs["action_repeat"])
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error:
+        return 1
+    if "action_repeat" in spec.kwargs:
+        return int(spec.kwargs["action_repeat"])
+    try:
+        creator = (
+            gym.envs.registration.load_env_creator(spec.entry_point)
+            if isinstance(spec.entry_point, str)
+            else spec.entry_point
+        )
+        return int(inspect.signature(creator).parameters["action_repeat"].default)
+    except (KeyError, ValueError, TypeError, ImportError, AttributeError):  # no such argument, not introspectable
+        return 1
