@@ -290,7 +290,10 @@ def main() -> None:
                 f"(best {max(result['returns']):8.1f}) in {result['seconds'] / 60:.1f} min",
                 flush=True,
             )
-    runs.sort(key=lambda r: (args.algos.index(r["algo"]), r["seed"]))
+    # this batch's configurations first, in the order asked; a resumed file may hold runs of other configurations
+    # too: they are kept in the file, after these, but left out of the summary and the plot
+    order = {algo: i for i, algo in enumerate(args.algos)}
+    runs.sort(key=lambda r: (order.get(r["algo"], len(order)), r["algo"], r["seed"]))
     summary = {}
     print(f"\n{'algo':>18} {'final mean':>11} {'IQM':>8} {'95% CI':>18}")
     for algo in args.algos:
@@ -300,7 +303,8 @@ def main() -> None:
         print(f"{algo:>18} {finals.mean():>11.1f} {iqm:>8.1f} [{low:7.1f}, {high:7.1f}]")
     data = dict(machine=machine(), args=vars(args), shared_settings=SHARED, summary=summary, runs=runs)
     (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=2))
-    plot(runs, f"{args.env}: {args.steps} steps, seeds {args.seeds}", RESULTS / f"{name}.png")
+    batch = [r for r in runs if r["algo"] in order]
+    plot(batch, f"{args.env}: {args.steps} steps, seeds {args.seeds}", RESULTS / f"{name}.png")
     print(f"\nwritten {RESULTS / (name + '.json')} and {RESULTS / (name + '.png')}")
     partial.unlink()
 
