@@ -23,6 +23,7 @@ def test_readme_has_the_defaults_table() -> None:
     names = {(algo, name) for algo, name, _ in readme_defaults()}
     assert {
         ("HomomorphicSAC", "abstract_policy"),
+        ("HomomorphicSAC", "lifting_coef"),
         ("HomomorphicSAC", "detach_abstract_critic_inputs"),
         ("HomomorphicTD3", "detach_abstract_critic_inputs"),
         ("HomomorphicSAC", "action_spread_coef"),

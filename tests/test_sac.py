@@ -391,4 +391,4 @@ def test_pushforward_inconsistent_hyper_parameters() -> None:
     with pytest.raises(ValueError, match="abstract_ent_coef must stay 'shared'"):
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", abstract_policy="pushforward", abstract_ent_coef="auto")
     with pytest.raises(ValueError, match="Inconsistent abstract_policy"):
-        HomomorphicSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_policy="separate"))
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_policy="pushforward"))

@@ -200,8 +200,8 @@ def test_paper_hyperparameters():
     for env_id in EXPECTED_IDS["hpg_sac"]:
         entry = load_yaml("hpg_sac")[env_id]
         assert entry["ent_coef"] == "auto_0.01" and entry["ent_coef_learning_rate"] == 0.1
-        assert entry["abstract_policy"] == "pushforward" and entry["target_entropy"] == "auto"
-        assert "lifting_coef" not in entry and "lifting_samples" not in entry  # no lifting loss with pushforward
+        assert entry["abstract_policy"] == "separate" and entry["target_entropy"] == "auto"
+        assert entry["lifting_coef"] == 1.0 and entry["lifting_samples"] == 100  # the package defaults
         assert entry["policy_delay"] == 2 and entry["target_update_interval"] == 2
     for algo in BASELINE_ALGOS:  # SAC-based: the temperature and update rates of hpg_sac.yml
         for env_id in EXPECTED_IDS[algo]:

@@ -3,8 +3,8 @@
 #
 # HomomorphicSAC only: the MDP homomorphism (f, g) with abstract state dim 50 and abstract action dim |A|
 # (policy_kwargs abstract_action_dim; the stochastic theorem allows fewer: action collapse), the abstract
-# critic, the abstract policy as the pushforward of the acting one through g (the package default, chosen by
-# measurement; the paper's separate abstract actor with the lifting loss is one -params away, see below),
+# critic, the paper's separate abstract policy coupled by the lifting loss at weight 1 (the package default, chosen
+# by measurement; the pushforward of the acting policy through g is one -params away, see below),
 # temperature as the authors' (initial 0.01, lr 0.1, target -|A|), DrQ random shift (+-4 px) on pixels (built in).
 #
 # Entries: the paper's 17 pixel dm-control tasks (DMC-*-pixels-v0), their state versions (DMC-*-v0), the
@@ -45,8 +45,9 @@ _pixels: &pixels
   target_entropy: auto         # -|A|
   target_update_interval: 2
   policy_delay: 2              # the actor(s) and the temperature every 2 critic updates
-  abstract_policy: pushforward # exact lifting (benchmarks/RESULTS.md); the paper's separate pi_bar + lifting loss:
-                               # -params abstract_policy:"'separate'" lifting_coef:100.0 lifting_samples:100
+  abstract_policy: separate    # the paper's separate pi_bar + lifting loss, at the weight that measured best
+  lifting_coef: 1.0            # (benchmarks/RESULTS.md; the paper: 100); exact lifting: abstract_policy:"'pushforward'"
+  lifting_samples: 100
 
 _walker_pixels: &walker_pixels
   <<: *pixels
@@ -73,8 +74,9 @@ _states: &states
   target_entropy: auto         # -|A|
   target_update_interval: 2
   policy_delay: 2              # the actor(s) and the temperature every 2 critic updates
-  abstract_policy: pushforward # exact lifting (benchmarks/RESULTS.md); the paper's separate pi_bar + lifting loss:
-                               # -params abstract_policy:"'separate'" lifting_coef:100.0 lifting_samples:100
+  abstract_policy: separate    # the paper's separate pi_bar + lifting loss, at the weight that measured best
+  lifting_coef: 1.0            # (benchmarks/RESULTS.md; the paper: 100); exact lifting: abstract_policy:"'pushforward'"
+  lifting_samples: 100
 
 _walker_states: &walker_states
   <<: *states

@@ -40,8 +40,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     Q_bar(s_bar, a_bar) on the abstract MDP. How the abstract MDP's policy gradient (the stochastic HPG,
     theorem 3) reaches the acting policy pi_up(a | s) is ``abstract_policy``:
 
-    - ``"pushforward"`` (default, exact lifting): see below.
-    - ``"separate"`` (the paper's algorithm 1): a separate abstract policy pi_bar(a_bar | s_bar) is trained by
+    - ``"separate"`` (default, the paper's algorithm 1): a separate abstract policy pi_bar(a_bar | s_bar) is trained by
       an abstract SAC update against Q_bar, and the policy-lifting loss (eq. 27) couples the two policies: it
       matches the mean and SD of g(s, a), a ~ pi_up(. | s), against those of a_bar ~ pi_bar(. | f(s)),
       estimated from ``lifting_samples`` samples per state, with weight ``lifting_coef``.
@@ -49,7 +48,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
       the policy that acts; ``lift_to="abstract"`` is the authors' released form (only pi_bar moves; the
       acting policy is then plain SAC plus auxiliary losses). ``hpg_update="hpg_only"`` drops the SAC actor
       loss: the acting policy learns only through lifting.
-    - ``"pushforward"``: the abstract policy *is* the pushforward of the acting one through g,
+    - ``"pushforward"`` (exact lifting): the abstract policy *is* the pushforward of the acting one through g,
       a_bar = g(s, a) with a ~ pi_up(. | s), so pi_up is a lift of it by construction (the condition
       eq. 27's loss only approximates) and there is no pi_bar network, lifting loss or abstract temperature.
       The HPG reaches pi_up by reparameterisation: its loss gains -Q_bar(f(s), g(s, a)), a ~ pi_up (the
@@ -58,10 +57,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
       with the acting policy's entropy bonus -alpha log pi_up(a' | s'), the same target as the actual critic's
       mapped through h, so that value equivalence Q(s, a) = Q_bar(f(s), g(s, a)) is its fixed point.
 
-    ``"pushforward"`` and the abstract critic's gradient into f and g are the defaults because they measured best
-    (``benchmarks/RESULTS.md``, cartpole swingup and 3D Mountain Car, states): with a separate pi_bar, g's image
-    stays narrow, most of pi_bar's samples fall outside it and the lifting gradient (1-20x the SAC gradient at
-    weight 100) saturates the acting policy.
+    ``"separate"`` with ``lifting_coef=1`` and the abstract critic's gradient into f and g are the defaults because
+    they measured best (``benchmarks/RESULTS.md``, cartpole swingup and 3D Mountain Car, states): at the paper's
+    weight 100 the lifting gradient (1-20x the SAC gradient) saturates the acting policy, since g's image stays
+    narrow and most of pi_bar's samples fall outside it; at weight 1 it is a weak extra term on the acting policy
+    that measured ahead of SAC and of the pushforward.
 
     Entropy: SB3's ``ent_coef`` machinery (``"auto"``: learned temperature alpha with target entropy
     ``target_entropy``, default -|A|) for the acting policy. The abstract actor's entropy term uses
@@ -107,7 +107,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
     :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"`` (``"separate"`` only)
     :param hpg_update: ``"sum"`` (SAC actor loss + the abstract side for the acting policy) or ``"hpg_only"``
         (the abstract side only: lifting, or with ``"pushforward"`` -Q_bar and the entropy term)
-    :param lifting_coef: weight of the lifting loss (``"separate"`` only)
+    :param lifting_coef: weight of the lifting loss (``"separate"`` only; the paper uses 100, which measured far
+        behind weight 1 here)
     :param lifting_samples: K, samples per state of each policy in the lifting loss (``"separate"`` only)
     :param single_critic: one critic serves both MDPs (the abstract critic is the actual one)
     :param detach_abstract_critic_inputs: ``False`` (default, the paper's L_abstract_critic(psi_bar, phi, eta)):
@@ -171,10 +172,10 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, SAC):
         target_entropy: str | float = "auto",
         abstract_ent_coef: str | float = "shared",
         abstract_target_entropy: str | float = "auto",
-        abstract_policy: str = "pushforward",
+        abstract_policy: str = "separate",
         lift_to: str = "both",
         hpg_update: str = "sum",
-        lifting_coef: float = 100.0,
+        lifting_coef: float = 1.0,
         lifting_samples: int = 100,
         single_critic: bool = False,
         detach_abstract_critic_inputs: bool = False,

@@ -95,7 +95,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, SACPolicy):
         abstract_actor_net_arch: list[int] | None = None,
         single_critic: bool = False,
         true_homomorphism: dict[str, list[int]] | None = None,
-        abstract_policy: str = "pushforward",
+        abstract_policy: str = "separate",
     ):
         check_observation_space(observation_space, "HomomorphicSAC")
         if not isinstance(action_space, spaces.Box):
