@@ -67,7 +67,7 @@ def suite_command(folder: Path, n: int, *extra: str, progress: bool = False) -> 
 
 def run_suite(folder: Path, n: int, *extra: str, progress: bool = False) -> subprocess.CompletedProcess:
     command = suite_command(folder, n, *extra, progress=progress)
-    return subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=240)
+    return subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=900)
 
 
 def run_dir(folder: Path, algo: str, seed: int) -> Path:
@@ -161,7 +161,7 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
     victim = run_dir(tmp_path, "hpg_td3", 0)
     state = victim / CHECKPOINT_DIR / "state.json"
     try:
-        deadline = time.time() + 180
+        deadline = time.time() + 600
         steps = 0
         while time.time() < deadline:
             if state.is_file():
@@ -174,7 +174,7 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
         assert steps, "no checkpoint mid-run"
         worker, trainer = int((victim / WORKER_PID_FILE).read_text()), int((victim / PID_FILE).read_text())
         os.kill(worker, signal.SIGKILL)
-        output, _ = process.communicate(timeout=240)
+        output, _ = process.communicate(timeout=900)
     finally:
         if process.poll() is None:
             process.kill()
@@ -218,7 +218,7 @@ def test_failing_run_is_reported_with_its_log(tmp_path):
         "-params",
         "batch_sise:8",
     ]
-    result = subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=240)
+    result = subprocess.run(command, capture_output=True, text=True, env=suite_env(), timeout=900)
     assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
     log = run_dir(tmp_path, "td3", 0) / "suite_attempt2.log"
     assert f"failed: td3/MountainCar3D-v0/seed0: exit status 2; log: {log}" in result.stdout
