@@ -191,7 +191,7 @@ def test_subprocess_train_enjoy(tmp_path):
     )
     assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
     assert_trained_run(tmp_path, "hpg_sac", STATE_ENV)
-    for key in ("value_equivalence_error", "hpg_loss", "g_image_width"):  # the yaml's pushforward abstract policy
+    for key in ("value_equivalence_error", "lifting_loss", "g_image_width"):  # the yaml's separate abstract policy
         assert np.isfinite(logged_value(train.stdout, key))
 
     enjoy = subprocess.run(
