@@ -24,6 +24,23 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_hpg import DrQ, DrQV2, HomomorphicSAC, HomomorphicTD3
 
+#: SB3 SAC's settings on the DrQ core (candidate state defaults of HomomorphicSAC, issue 22 item 5): SB3's learning
+#: rate, temperature (init 1, learned at the learning rate), tau, 1-step targets, actor and targets every gradient step;
+#: K = 10 lifting samples (as good as 100 on cartpole at half the cost, RESULTS "Issue 22")
+SB3_SAC_SETTINGS = {
+    "learning_rate": 3e-4,
+    "n_steps": 1,
+    "ent_coef": "auto",
+    "ent_coef_learning_rate": None,
+    "tau": 0.005,
+    "target_update_interval": 1,
+    "policy_delay": 1,
+    "lifting_samples": 10,
+}
+#: SB3 TD3's settings on the DrQV2 core (candidate state defaults of HomomorphicTD3): SB3's learning rate and tau,
+#: 1-step targets; the DrQ-v2 exploration schedule and the actor/target delays of the DHPG table stay
+SB3_TD3_SETTINGS = {"learning_rate": 1e-3, "n_steps": 1, "tau": 0.005}
+
 #: arm -> (class, keyword arguments besides the env and the seed): each with its own defaults
 ARMS = {
     "sac": (SAC, {}),
@@ -34,6 +51,11 @@ ARMS = {
     "hpg_td3": (HomomorphicTD3, {}),
     "hpg_td3_ablation": (HomomorphicTD3, {"abstract_side": False}),
     "drqv2": (DrQV2, {}),
+    "hpg_sac_sb3": (HomomorphicSAC, SB3_SAC_SETTINGS),
+    "hpg_sac_sb3_ablation": (HomomorphicSAC, {**SB3_SAC_SETTINGS, "abstract_side": False}),
+    "hpg_sac_sb3_push": (HomomorphicSAC, {**SB3_SAC_SETTINGS, "abstract_policy": "pushforward"}),
+    "hpg_td3_sb3": (HomomorphicTD3, SB3_TD3_SETTINGS),
+    "hpg_td3_sb3_ablation": (HomomorphicTD3, {**SB3_TD3_SETTINGS, "abstract_side": False}),
 }
 
 
