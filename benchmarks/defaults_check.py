@@ -46,6 +46,8 @@ ARMS = {
     "sac": (SAC, {}),
     "hpg_sac": (HomomorphicSAC, {}),
     "hpg_sac_ablation": (HomomorphicSAC, {"abstract_side": False}),
+    "hpg_sac_paper": (HomomorphicSAC, {"defaults": "paper"}),  # the defaults before issue 22 (the paper's table)
+    "hpg_sac_paper_ablation": (HomomorphicSAC, {"defaults": "paper", "abstract_side": False}),
     "drq": (DrQ, {}),
     "td3": (TD3, {}),
     "hpg_td3": (HomomorphicTD3, {}),

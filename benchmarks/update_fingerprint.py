@@ -53,8 +53,8 @@ def representation(algo_class, pixels: bool):
 
 
 CASES: dict[str, Callable] = {
-    "hsac_mlp_sep": lambda: make_model(HomomorphicSAC, pixels=False),
-    "hsac_mlp_push": lambda: make_model(HomomorphicSAC, pixels=False, abstract_policy="pushforward"),
+    "hsac_mlp_sep": lambda: make_model(HomomorphicSAC, pixels=False, defaults="paper"),
+    "hsac_mlp_push": lambda: make_model(HomomorphicSAC, pixels=False, abstract_policy="pushforward", defaults="paper"),
     "hsac_cnn_sep": lambda: make_model(HomomorphicSAC, pixels=True),
     "htd3_mlp": lambda: make_model(HomomorphicTD3, pixels=False),
     "htd3_cnn": lambda: make_model(HomomorphicTD3, pixels=True),

@@ -16,6 +16,7 @@ from toy_envs import PointImageEnv
 from sb3_hpg import DBC, DrQ, DrQV2, HomomorphicSAC, HomomorphicTD3
 from sb3_hpg.common.torch_layers import DrQv2Encoder
 from sb3_hpg.drqv2.algo import clipped_noisy_action
+from sb3_hpg.sac.algo import DEFAULT_TABLES
 
 SMALL = dict(net_arch=[32, 32])
 SMALL_PIXELS = dict(net_arch=[32, 32], features_extractor_kwargs=dict(features_dim=16))
@@ -86,16 +87,10 @@ def test_homomorphic_td3_without_abstract_side_is_drqv2_bit_for_bit(pixels: bool
 def test_homomorphic_sac_without_abstract_side_is_drq_bit_for_bit(pixels: bool, abstract_policy: str) -> None:
     ablation = make(HomomorphicSAC, pixels, abstract_side=False, abstract_policy=abstract_policy)
     ablation.learn(300)
-    # DrQ with HomomorphicSAC's defaults (the DHPG table and the authors' temperature)
-    drq = make(
-        DrQ,
-        pixels,
-        learning_rate=1e-4,
-        ent_coef="auto_0.01",
-        ent_coef_learning_rate=0.1,
-        target_augmentations=1,
-        q_augmentations=1,
-    )
+    # DrQ with HomomorphicSAC's defaults: the paper's table on pixels, SB3 SAC's settings on states
+    table = DEFAULT_TABLES["paper" if pixels else "states"]
+    settings = {name: value for name, value in table.items() if name not in ("n_steps", "lifting_samples")}
+    drq = make(DrQ, pixels, **settings, target_augmentations=1, q_augmentations=1)
     drq.learn(300)
     assert ablation.policy.homomorphism is None and ablation.policy.abstract_actor is None
     assert_same_update(ablation, drq)

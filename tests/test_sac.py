@@ -3,12 +3,14 @@
 import copy
 
 import algo_helpers
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from algo_helpers import DictObsEnv, FloatImageEnv, changed, filled, grads_nonzero, params, zero_grads
 from toy_envs import PointImageEnv
 
+import sb3_hpg.sac.algo
 from sb3_hpg import HomomorphicSAC
 
 
@@ -203,7 +205,7 @@ def test_targets_move_only_by_polyak() -> None:
 
 
 def test_zero_learning_rate_freezes_every_network() -> None:
-    model = filled(make_model(pixels=True, tau=0.0, learning_rate=0.0, policy_delay=1, ent_coef_learning_rate=None))
+    model = filled(make_model(pixels=True, tau=0.0, learning_rate=0.0, policy_delay=1, ent_coef_learning_rate=0.0))
     before = {name: p.detach().clone() for name, p in model.policy.named_parameters()}
     log_alpha = model.log_ent_coef.detach().clone()
     model.train(gradient_steps=3, batch_size=16)
@@ -251,6 +253,35 @@ def test_cnn_policy_defaults_just_work() -> None:
     model.learn(24)
     assert model.policy.critic.features_extractor.features_dim == 50
     assert model._n_updates > 0
+
+
+TABLE_ATTRIBUTES = ("learning_rate", "n_steps", "ent_coef", "ent_coef_learning_rate", "lifting_samples", "tau")
+TABLE_ATTRIBUTES += ("target_update_interval", "policy_delay")
+
+
+def table_of(model: HomomorphicSAC) -> dict:
+    return {name: getattr(model, name) for name in TABLE_ATTRIBUTES}
+
+
+def test_defaults_follow_the_observations_and_given_arguments_win(tmp_path) -> None:
+    tables = sb3_hpg.sac.algo.DEFAULT_TABLES
+    states = HomomorphicSAC("MlpPolicy", "Pendulum-v1", buffer_size=100)
+    assert table_of(states) == tables["states"] and states.replay_buffer.n_steps == 1
+    assert states.ent_coef_optimizer.param_groups[0]["lr"] == 3e-4  # None: the learning rate (SB3's SAC)
+    pixels = HomomorphicSAC("CnnPolicy", PointImageEnv(size=16), buffer_size=100)
+    assert table_of(pixels) == tables["paper"] and pixels.replay_buffer.n_steps == 3
+    paper = HomomorphicSAC("MlpPolicy", "Pendulum-v1", buffer_size=100, defaults="paper")
+    assert table_of(paper) == tables["paper"] and paper.ent_coef_optimizer.param_groups[0]["lr"] == 0.1
+    mixed = HomomorphicSAC("MlpPolicy", "Pendulum-v1", buffer_size=100, learning_rate=1e-3, tau=0.02, n_steps=2)
+    assert (mixed.learning_rate, mixed.tau, mixed.n_steps, mixed.lifting_samples) == (1e-3, 0.02, 2, 10)
+    assert mixed.ent_coef_optimizer.param_groups[0]["lr"] == 1e-3
+    states.save(tmp_path / "states.zip")
+    assert table_of(HomomorphicSAC.load(tmp_path / "states.zip")) == tables["states"]
+    paper.save(tmp_path / "paper.zip")  # load() with a state env: the saved values, not the env's table
+    loaded = HomomorphicSAC.load(tmp_path / "paper.zip", env=gym.make("Pendulum-v1"))
+    assert table_of(loaded) == tables["paper"] and loaded.defaults == "paper" and loaded.replay_buffer.n_steps == 3
+    with pytest.raises(ValueError, match="defaults must be one of"):
+        HomomorphicSAC("MlpPolicy", "Pendulum-v1", defaults="pixels")
 
 
 def test_bad_input_errors() -> None:

@@ -3,7 +3,9 @@
 from typing import Any, ClassVar
 
 import torch as th
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.sac.policies import Actor
 from torch.profiler import record_function
@@ -19,6 +21,34 @@ from sb3_hpg.sac.policies import (
     actor_distribution_from_features,
     sample_squashed,
 )
+
+#: HomomorphicSAC's two tables of defaults (``defaults=``): the arguments left at ``None`` come from one of them.
+#: ``"paper"``: the paper's table 3 and the authors' stochastic agent, tuned for pixels at 1M frames.
+#: ``"states"``: SB3 SAC's settings with K = 10 lifting samples, chosen by measurement on state tasks
+#: (``benchmarks/RESULTS.md``, "Issue 22"); ``ent_coef_learning_rate=None`` there means ``learning_rate``.
+DEFAULT_TABLES: dict[str, dict[str, Any]] = {
+    "paper": {
+        "learning_rate": 1e-4,
+        "n_steps": 3,
+        "ent_coef": "auto_0.01",
+        "ent_coef_learning_rate": 0.1,
+        "lifting_samples": 100,
+        "tau": 0.01,
+        "target_update_interval": 2,
+        "policy_delay": 2,
+    },
+    "states": {
+        "learning_rate": 3e-4,
+        "n_steps": 1,
+        "ent_coef": "auto",
+        "ent_coef_learning_rate": None,
+        "lifting_samples": 10,
+        "tau": 0.005,
+        "target_update_interval": 1,
+        "policy_delay": 1,
+    },
+}
+DEFAULTS = ("auto", *DEFAULT_TABLES)
 
 LIFT_TO = ("both", "abstract")
 ABSTRACT_POLICIES = ("separate", "pushforward")
@@ -69,19 +99,29 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     step and schedules); ``abstract_side=False`` switches the abstract side off and the update is DrQ's bit for bit
     on the same seed and settings (the exact ablation).
 
-    Defaults follow the paper's table 3 and the authors' stochastic agent where they differ from DrQ's:
-    ``learning_rate=1e-4``, ``buffer_size=1e6``, ``learning_starts=2000``, ``batch_size=256``, ``n_steps=3``,
-    one augmentation (K = M = 1), initial temperature 0.01 with learning rate 0.1, K = 100 lifting samples.
+    Defaults: two tables (``defaults``, :data:`DEFAULT_TABLES`) fill the arguments left at ``None`` (``learning_rate``,
+    ``n_steps``, ``ent_coef``, ``ent_coef_learning_rate``, ``lifting_samples``, ``tau``, ``target_update_interval``,
+    ``policy_delay``); an argument given always wins. ``"paper"`` (image observations, by default) is the paper's
+    table 3 and the authors' stochastic agent: ``learning_rate=1e-4``, ``n_steps=3``, initial temperature 0.01 with
+    learning rate 0.1, K = 100 lifting samples, tau 0.01, actor and targets every 2nd gradient step. ``"states"``
+    (vector observations, by default) is SB3 SAC's settings (``learning_rate=3e-4``, 1-step targets, temperature
+    ``"auto"`` at the learning rate, tau 0.005, actor and targets every gradient step) with K = 10 lifting samples:
+    the paper's table measured far behind SB3's SAC on state tasks (``benchmarks/RESULTS.md``, "Issue 22").
+    Both: ``buffer_size=1e6``, ``learning_starts=2000``, ``batch_size=256``, one augmentation (K = M = 1).
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed)
+    :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed;
+        ``None``: the table's, 1e-4 paper / 3e-4 states)
     :param buffer_size: size of the replay buffer
     :param learning_starts: steps of uniformly random actions before learning starts
     :param batch_size: minibatch size of each gradient update
-    :param n_steps: n of the n-step return of the actual and abstract critics (1: plain TD)
-    :param ent_coef: entropy coefficient alpha of the acting policy (``"auto"``, ``"auto_<init>"`` or a float)
-    :param ent_coef_learning_rate: learning rate of the learned temperature(s); ``None``: ``learning_rate``
+    :param n_steps: n of the n-step return of the actual and abstract critics (1: plain TD; ``None``: the table's,
+        3 paper / 1 states)
+    :param ent_coef: entropy coefficient alpha of the acting policy (``"auto"``, ``"auto_<init>"`` or a float;
+        ``None``: the table's, ``"auto_0.01"`` paper / ``"auto"`` states)
+    :param ent_coef_learning_rate: learning rate of the learned temperature(s); ``None``: the table's (0.1 paper,
+        ``learning_rate`` states)
     :param abstract_ent_coef: entropy coefficient of the abstract policy (see above)
     :param abstract_target_entropy: target entropy of the abstract policy (``"auto"``: -|A_bar|)
     :param abstract_policy: ``"separate"`` (a pi_bar network and the lifting loss) or ``"pushforward"``
@@ -91,13 +131,16 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         (the abstract side only: lifting, or with ``"pushforward"`` -Q_bar and the entropy term)
     :param lifting_coef: weight of the lifting loss (``"separate"`` only; the paper uses 100, which measured far
         behind weight 1 here)
-    :param lifting_samples: K, samples per state of each policy in the lifting loss (``"separate"`` only)
+    :param lifting_samples: K, samples per state of each policy in the lifting loss (``"separate"`` only;
+        ``None``: the table's, 100 paper / 10 states)
+    :param defaults: the table of the arguments left at ``None``: ``"paper"``, ``"states"`` or ``"auto"`` (``"paper"``
+        for image observations, ``"states"`` otherwise; see above)
     :param kwargs: the options of the abstract side (:class:`~sb3_hpg.common.off_policy.AbstractSideOptions`:
         ``abstract_side``, ``lax_loss_coef``, ``transition_loss_coef``, ``reward_loss_coef``,
         ``lax_transition_weight``, ``single_critic``, ``detach_abstract_critic_inputs``, ``action_spread_coef``,
         ``action_spread_target``, ``diagnostics_interval``) and the arguments of :class:`~sb3_hpg.DrQ` (``tau``,
         ``gamma``, ``train_freq``, ``gradient_steps``, ``policy_delay`` (both actors, the lifting loss and the
-        temperatures), ``target_update_interval``, ``target_entropy``, ``augment_images``, ``augmentation_pad``,
+        temperatures), ``target_update_interval`` (these three: the table's when not given), ``target_entropy``, ``augment_images``, ``augmentation_pad``,
         ``mixed_precision``, ``policy_kwargs`` (``abstract_state_dim``, ``abstract_action_dim``, ...), ``verbose``,
         ``seed``, ``device``, ...)
     """
@@ -110,22 +153,40 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         self,
         policy: str | type[HomomorphicSACPolicy],
         env: GymEnv | str,
-        learning_rate: float | Schedule = 1e-4,
+        learning_rate: float | Schedule | None = None,
         buffer_size: int = 1_000_000,
         learning_starts: int = 2000,
         batch_size: int = 256,
-        n_steps: int = 3,
-        ent_coef: str | float = "auto_0.01",
-        ent_coef_learning_rate: float | Schedule | None = 0.1,
+        n_steps: int | None = None,
+        ent_coef: str | float | None = None,
+        ent_coef_learning_rate: float | Schedule | None = None,
         abstract_ent_coef: str | float = "shared",
         abstract_target_entropy: str | float = "auto",
         abstract_policy: str = "separate",
         lift_to: str = "both",
         hpg_update: str = "sum",
         lifting_coef: float = 1.0,
-        lifting_samples: int = 100,
+        lifting_samples: int | None = None,
+        defaults: str = "auto",
         **kwargs: Any,
     ):
+        if defaults not in DEFAULTS:
+            raise ValueError(f"defaults must be one of {DEFAULTS}, got {defaults!r}")
+        env = maybe_make_env(env, kwargs.get("verbose", 0))
+        table = DEFAULT_TABLES[self._defaults_table(defaults, env)]
+        given = dict(
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            ent_coef=ent_coef,
+            ent_coef_learning_rate=ent_coef_learning_rate,
+            lifting_samples=lifting_samples,
+        )
+        resolved = {name: table[name] if value is None else value for name, value in given.items()}
+        learning_rate, n_steps, ent_coef = resolved["learning_rate"], resolved["n_steps"], resolved["ent_coef"]
+        ent_coef_learning_rate, lifting_samples = resolved["ent_coef_learning_rate"], resolved["lifting_samples"]
+        for name in ("tau", "target_update_interval", "policy_delay"):
+            kwargs.setdefault(name, table[name])
+        self.defaults = defaults
         if abstract_policy not in ABSTRACT_POLICIES:
             raise ValueError(f"abstract_policy must be one of {ABSTRACT_POLICIES}, got {abstract_policy!r}")
         if abstract_policy == "pushforward" and lift_to != "both":
@@ -181,6 +242,15 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         )
         if init_setup_model:
             self._setup_model()
+
+    @staticmethod
+    def _defaults_table(defaults: str, env: GymEnv | None) -> str:
+        """The table ``defaults`` names; ``"auto"``: ``"paper"`` for image observations, ``"states"`` otherwise."""
+        if defaults != "auto":
+            return defaults
+        if env is None:  # load(): every value comes from the saved model
+            return "paper"
+        return "paper" if is_image_space(env.observation_space, check_channels=False) else "states"
 
     @staticmethod
     def _check_abstract_ent_coef(value: str | float) -> None:
