@@ -125,3 +125,20 @@ def test_visualize_decides_by_the_saved_model(tmp_path, capsys):
     HomomorphicTD3("MlpPolicy", gym.make(ENV_ID), buffer_size=10, device="cpu").save(other / "NoSuchEnv-v0.zip")
     assert main(["visualize", "--run", str(other)]) == 2
     assert "the folder's env --env NoSuchEnv-v0: not a registered gymnasium env id" in capsys.readouterr().err
+
+
+def test_visualize_refuses_a_pixel_model_in_a_state_run(tmp_path, capsys):
+    """A pixel model saved where a state env's run belongs: one line naming the misfit, no traceback."""
+    import gymnasium as gym
+
+    import hpg_envs  # noqa: F401
+    from sb3_hpg import HomomorphicTD3
+
+    run = tmp_path / "hpg_td3" / f"{ENV_ID}_1"
+    run.mkdir(parents=True)
+    pixels = gym.make("MountainCar3D-pixels-v0")
+    HomomorphicTD3("CnnPolicy", pixels, buffer_size=10, device="cpu").save(run / f"{ENV_ID}.zip")
+    assert main(["visualize", "--run", str(run)]) == 2
+    error = capsys.readouterr().err
+    assert f"the model does not fit the env {ENV_ID} as made for it" in error and "Traceback" not in error
+    assert len(error.strip().splitlines()) == 1
