@@ -1,7 +1,7 @@
 """
 Seconds per gradient step of each arm of the ablation grids (issue 22, item 6), states, side by side in one process:
-HomomorphicSAC with K = 100 and K = 10 lifting samples, its exact ablation (``abstract_side=False``, DrQ's update),
-SB3's SAC; HomomorphicTD3, its exact ablation (DrQV2's update), SB3's TD3. DMC cartpole swingup (5-d states), batch
+HomomorphicSAC with the paper's table (K = 100 and K = 10 lifting samples, its exact ablation: ``abstract_side=False``,
+DrQ's update) and with its state defaults (SB3 SAC's schedule, K = 10; and its ablation), SB3's SAC; HomomorphicTD3, its exact ablation (DrQV2's update), SB3's TD3. DMC cartpole swingup (5-d states), batch
 256, actor and critic [256, 256], the settings of the grids (lr 3e-4, n-step 3); every model timed alternately, the
 median of ``--repeats`` timings of ``--steps`` gradient steps each.
 
@@ -23,9 +23,13 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_hpg import HomomorphicSAC, HomomorphicTD3
 
 ARMS = {
-    "hpg_sac (K=100)": (HomomorphicSAC, {}),
-    "hpg_sac (K=10)": (HomomorphicSAC, {"lifting_samples": 10}),
-    "hpg_sac ablation": (HomomorphicSAC, {"abstract_side": False}),
+    # the paper's table (HomomorphicSAC's defaults on pixels; its state defaults until issue 22)
+    "hpg_sac (K=100)": (HomomorphicSAC, {"defaults": "paper"}),
+    "hpg_sac (K=10)": (HomomorphicSAC, {"defaults": "paper", "lifting_samples": 10}),
+    "hpg_sac ablation": (HomomorphicSAC, {"defaults": "paper", "abstract_side": False}),
+    # HomomorphicSAC's state defaults (SB3 SAC's schedule: the actor every gradient step; K = 10)
+    "hpg_sac states": (HomomorphicSAC, {"defaults": "states"}),
+    "hpg_sac states ablation": (HomomorphicSAC, {"defaults": "states", "abstract_side": False}),
     "SB3 SAC": (SAC, {}),
     "hpg_td3": (HomomorphicTD3, {}),
     "hpg_td3 ablation": (HomomorphicTD3, {"abstract_side": False}),
@@ -45,7 +49,8 @@ def main() -> None:
     fill = args.batch_size + 50
     models = {}
     for label, (algo_class, kwargs) in ARMS.items():
-        extra = {"n_steps": 3} if algo_class in (HomomorphicSAC, HomomorphicTD3) else {}
+        paper = algo_class is HomomorphicTD3 or kwargs.get("defaults") == "paper"
+        extra = {"n_steps": 3} if paper else {}
         model = algo_class(
             "MlpPolicy",
             env,

@@ -58,8 +58,8 @@ def build(name: str, env, batch_size: int, buffer_size: int, obs: str = "pixels"
         return HomomorphicTD3(policy, env, **dhpg_kwargs)
     if algo == "TD3":
         return TD3(policy, env, policy_kwargs=policy_kwargs, policy_delay=2, **common)
-    if algo == "HomomorphicSAC":
-        return HomomorphicSAC(policy, env, **dhpg_kwargs)
+    if algo == "HomomorphicSAC":  # the paper's table on states too (the figures in RESULTS; its state defaults differ)
+        return HomomorphicSAC(policy, env, defaults="paper", **dhpg_kwargs)
     if algo == "SAC":
         return SAC(policy, env, policy_kwargs=policy_kwargs, **common)
     raise ValueError(name)

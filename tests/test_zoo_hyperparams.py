@@ -410,3 +410,12 @@ def test_sampler_keeps_the_yaml_policy_kwargs():
     assert baseline["policy_kwargs"]["net_arch"] != [32]
     # outside an sb3-hpg optimisation nothing is merged
     assert "net_arch" not in HYPERPARAMS_SAMPLER["hpg_td3"](optuna.create_study().ask(), 2, 1, {})["policy_kwargs"]
+
+
+@pytest.mark.parametrize("key", ["learning_rate", "lifting_samples", "n_steps"])
+def test_table_filled_defaults_are_type_checked(key: str) -> None:
+    """HomomorphicSAC's ``None`` defaults (filled by its tables) are numbers to the zoo's checks, as before."""
+    entry = {"policy": "MlpPolicy", "n_timesteps": 100, key: "ten"}
+    with pytest.raises(ZooConfigError, match=rf"{key}='ten' in hpg_sac.yml: expected a number"):
+        check_hyperparams("hpg_sac", entry, "hpg_sac.yml")
+    check_hyperparams("hpg_sac", {**entry, "defaults": "states", key: 10}, "hpg_sac.yml")

@@ -146,6 +146,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
+    default_tables: ClassVar[dict[str, dict[str, Any]]] = DEFAULT_TABLES
     policy: HomomorphicSACPolicy
     _averages_augmentations = False
 

@@ -123,8 +123,16 @@ def _forwards_to_object(cls: type) -> bool:
 
 
 def _init_defaults(cls: type) -> dict[str, Any]:
-    """The default values of the keyword arguments of ``cls(...)`` (along the MRO, as :func:`_init_parameters`)."""
+    """
+    The default values of the keyword arguments of ``cls(...)`` (along the MRO, as :func:`_init_parameters`). A
+    ``None`` default that a table of the class fills (``default_tables``: HomomorphicSAC's ``defaults=``) is
+    the first table's value, so that its type is checked too.
+    """
     defaults: dict[str, Any] = {}
+    for table in getattr(cls, "default_tables", {}).values():
+        for name, value in table.items():
+            if value is not None:
+                defaults.setdefault(name, value)
     for klass in cls.__mro__:
         if "__init__" not in vars(klass):
             continue
