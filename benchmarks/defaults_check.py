@@ -37,9 +37,18 @@ SB3_SAC_SETTINGS = {
     "policy_delay": 1,
     "lifting_samples": 10,
 }
-#: SB3 TD3's settings on the DrQV2 core (candidate state defaults of HomomorphicTD3): SB3's learning rate and tau,
-#: 1-step targets; the DrQ-v2 exploration schedule and the actor/target delays of the DHPG table stay
-SB3_TD3_SETTINGS = {"learning_rate": 1e-3, "n_steps": 1, "tau": 0.005}
+#: SB3 TD3's settings on the DrQV2 core (candidate state defaults of HomomorphicTD3): SB3's learning rate, tau and
+#: target smoothing (N(0, 0.2) clipped at 0.5), 1-step targets, a constant exploration SD 0.1 (SB3's docs' N(0, 0.1),
+#: DrQ-v2's final SD); actor and targets every 2nd gradient step as SB3's TD3 and the DHPG table
+SB3_TD3_SETTINGS = {
+    "learning_rate": 1e-3,
+    "n_steps": 1,
+    "tau": 0.005,
+    "target_policy_noise": 0.2,
+    "target_noise_clip": 0.5,
+    "exploration_noise_initial": 0.1,
+    "exploration_noise_final": 0.1,
+}
 
 #: arm -> (class, keyword arguments besides the env and the seed): each with its own defaults
 ARMS = {
