@@ -40,6 +40,7 @@ _pixels: &pixels
   n_steps: 3
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_class=DrQv2Encoder, features_extractor_kwargs=dict(features_dim=50), abstract_state_dim=50)"
   # hpg_sac only
+  defaults: paper              # the paper's table for every key not set here (the class default on states differs)
   ent_coef: auto_0.01          # learned temperature, initial 0.01 (authors)
   ent_coef_learning_rate: 0.1  # temperature learning rate (authors)
   target_entropy: auto         # -|A|
@@ -69,6 +70,7 @@ _states: &states
   n_steps: 3
   policy_kwargs: "dict(net_arch=[256, 256], abstract_state_dim=50)"
   # hpg_sac only
+  defaults: paper              # the paper's table for every key not set here (the class default on states differs)
   ent_coef: auto_0.01          # learned temperature, initial 0.01 (authors)
   ent_coef_learning_rate: 0.1  # temperature learning rate (authors)
   target_entropy: auto         # -|A|

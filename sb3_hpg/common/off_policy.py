@@ -528,6 +528,25 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
     #: keyword arguments taken through ``**kwargs`` (the fields of :class:`AbstractSideOptions`, set below)
     extra_keyword_arguments: ClassVar[tuple[str, ...]] = ()
 
+    #: the tables of defaults that ``defaults=`` chooses from: ``{"paper": {...}, "states": {...}}``
+    default_tables: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    @classmethod
+    def _default_table(cls, defaults: str, env: Any, verbose: int) -> tuple[Any, dict[str, Any]]:
+        """
+        The env (made if given by id) and the table of defaults ``defaults`` names: ``"auto"`` is ``"paper"`` for
+        image observations and ``"states"`` otherwise (``"paper"`` without an env: ``load()``, where the saved
+        values replace every table value).
+        """
+        choices = ("auto", *cls.default_tables)
+        if defaults not in choices:
+            raise ValueError(f"defaults must be one of {choices}, got {defaults!r}")
+        env = maybe_make_env(env, verbose) if env is not None else None
+        if defaults == "auto":
+            images = env is None or is_image_space(env.observation_space, check_channels=False)
+            defaults = "paper" if images else "states"
+        return env, cls.default_tables[defaults]
+
     def _init_homomorphic(self, options: "AbstractSideOptions", batch_size: int) -> None:
         """Store the options of the abstract side as attributes (called from ``__init__``, before the base class's)."""
         if options.abstract_side and batch_size < 2:

@@ -3,9 +3,7 @@
 from typing import Any, ClassVar
 
 import torch as th
-from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.sac.policies import Actor
 from torch.profiler import record_function
@@ -48,7 +46,6 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "policy_delay": 1,
     },
 }
-DEFAULTS = ("auto", *DEFAULT_TABLES)
 
 LIFT_TO = ("both", "abstract")
 ABSTRACT_POLICIES = ("separate", "pushforward")
@@ -171,10 +168,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         defaults: str = "auto",
         **kwargs: Any,
     ):
-        if defaults not in DEFAULTS:
-            raise ValueError(f"defaults must be one of {DEFAULTS}, got {defaults!r}")
-        env = maybe_make_env(env, kwargs.get("verbose", 0))
-        table = DEFAULT_TABLES[self._defaults_table(defaults, env)]
+        env, table = self._default_table(defaults, env, kwargs.get("verbose", 0))
         given = dict(
             learning_rate=learning_rate,
             n_steps=n_steps,
@@ -243,15 +237,6 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         )
         if init_setup_model:
             self._setup_model()
-
-    @staticmethod
-    def _defaults_table(defaults: str, env: GymEnv | None) -> str:
-        """The table ``defaults`` names; ``"auto"``: ``"paper"`` for image observations, ``"states"`` otherwise."""
-        if defaults != "auto":
-            return defaults
-        if env is None:  # load(): every value comes from the saved model
-            return "paper"
-        return "paper" if is_image_space(env.observation_space, check_channels=False) else "states"
 
     @staticmethod
     def _check_abstract_ent_coef(value: str | float) -> None:
