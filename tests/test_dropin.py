@@ -110,9 +110,10 @@ def test_optimize_memory_usage_is_accepted_with_sb3s_warning(algo, handle_timeou
 
 @pytest.mark.parametrize(
     "ent_coef",
-    [-1.0, 0.0, 0, math.nan, math.inf, "auto_-1", "auto_0", "auto_", "auto_x", "auto_inf", "foo", True, None],
+    [-1.0, 0.0, 0, math.nan, math.inf, "auto_-1", "auto_0", "auto_", "auto_x", "auto_inf", "foo", True],
 )
 def test_bad_ent_coef_is_refused(ent_coef):
+    """(``None`` is not among them: HomomorphicSAC reads it as "the table's value", ``defaults=``.)"""
     with pytest.raises(ValueError, match="ent_coef must be 'auto', 'auto_<initial value > 0>' or a float > 0"):
         HomomorphicSAC("MlpPolicy", "Pendulum-v1", ent_coef=ent_coef, buffer_size=10)
 

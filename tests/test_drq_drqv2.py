@@ -17,7 +17,6 @@ from sb3_hpg import DBC, DrQ, DrQV2, HomomorphicSAC, HomomorphicTD3
 from sb3_hpg.common.torch_layers import DrQv2Encoder
 from sb3_hpg.drqv2.algo import clipped_noisy_action
 from sb3_hpg.sac.algo import DEFAULT_TABLES
-from sb3_hpg.td3.algo import DEFAULT_TABLES as TD3_DEFAULT_TABLES
 
 SMALL = dict(net_arch=[32, 32])
 SMALL_PIXELS = dict(net_arch=[32, 32], features_extractor_kwargs=dict(features_dim=16))
@@ -63,9 +62,7 @@ def test_homomorphic_td3_without_abstract_side_is_drqv2_bit_for_bit(pixels: bool
     # each model right after its construction: SB3 seeds torch's global RNG there, and learn() draws from it
     ablation = make(HomomorphicTD3, pixels, abstract_side=False)
     ablation.learn(300)
-    # DrQV2 with HomomorphicTD3's defaults (the DHPG table; SB3 TD3's settings on states) and its layout (shared
-    # trunk, target encoder)
-    table = TD3_DEFAULT_TABLES["paper" if pixels else "states"]
+    # DrQV2 with HomomorphicTD3's defaults (the DHPG table) and its layout (shared trunk, target encoder)
     drqv2 = make(
         DrQV2,
         pixels,
@@ -74,7 +71,6 @@ def test_homomorphic_td3_without_abstract_side_is_drqv2_bit_for_bit(pixels: bool
         policy_delay=2,
         target_update_interval=2,
         target_encoder=True,
-        **{name: value for name, value in table.items() if name != "n_steps"},
     )
     drqv2.learn(300)
     assert ablation.policy.homomorphism is None and ablation.policy.abstract_critic is None

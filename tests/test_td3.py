@@ -3,7 +3,6 @@
 import copy
 
 import algo_helpers
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -13,7 +12,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from toy_envs import PointImageEnv
 
-import sb3_hpg.td3.algo
 from sb3_hpg import HomomorphicTD3
 from sb3_hpg.common.noise import LinearNormalActionNoise
 
@@ -298,12 +296,7 @@ def test_sb3_conventions_set_env_callbacks_progress_bar_vec_env() -> None:
 
 
 def test_default_exploration_noise_is_the_linear_schedule() -> None:
-    """The paper's table (pixels by default): DrQ-v2's linear schedule; on states by default a constant SD 0.1."""
-    states = make_model(pixels=False)
-    assert isinstance(states.action_noise, LinearNormalActionNoise) and states.action_noise.sigma == pytest.approx(0.1)
-    assert (states.target_policy_noise, states.target_noise_clip, states.defaults) == (0.2, 0.5, "auto")
-    model = make_model(pixels=False, exploration_noise_steps=100, defaults="paper")
-    assert model.target_policy_noise is None and model.target_noise_clip == 0.3
+    model = make_model(pixels=False, exploration_noise_steps=100)
     assert isinstance(model.action_noise, LinearNormalActionNoise)
     assert model.action_noise.sigma == pytest.approx(1.0)
     for _ in range(50):
@@ -346,25 +339,3 @@ def test_bad_input_errors() -> None:
         HomomorphicTD3("MlpPolicy", "Pendulum-v1", batch_size=1)
     with pytest.raises(ValueError, match="abstract_action_dim"):
         HomomorphicTD3("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(abstract_action_dim=0))
-
-
-def test_defaults_follow_the_observations_and_given_arguments_win(tmp_path) -> None:
-    tables = sb3_hpg.td3.algo.DEFAULT_TABLES
-    names = ("learning_rate", "n_steps", "tau", "target_policy_noise", "target_noise_clip")
-
-    def table_of(model: HomomorphicTD3) -> dict:
-        return {name: getattr(model, name) for name in names}
-
-    expected = {name: tables["states"][name] for name in names}
-    assert table_of(HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100)) == expected
-    pixels = HomomorphicTD3("CnnPolicy", PointImageEnv(size=16), buffer_size=100)
-    assert table_of(pixels) == {name: tables["paper"][name] for name in names}
-    assert pixels.action_noise.sigma == pytest.approx(1.0)
-    given = HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100, tau=0.02, exploration_noise_initial=0.5)
-    assert given.tau == 0.02 and given.action_noise.sigma == pytest.approx(0.5) and given.learning_rate == 1e-3
-    paper = HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100, defaults="paper")
-    paper.save(tmp_path / "paper.zip")  # load() with a state env: the saved values, not the env's table
-    loaded = HomomorphicTD3.load(tmp_path / "paper.zip", env=gym.make("Pendulum-v1"))
-    assert table_of(loaded) == {name: tables["paper"][name] for name in names} and loaded.defaults == "paper"
-    with pytest.raises(ValueError, match="defaults must be one of"):
-        HomomorphicTD3("MlpPolicy", "Pendulum-v1", defaults="pixels")

@@ -320,7 +320,7 @@ def test_sample_entries_train(algo, env_id, tmp_path):
         assert np.isfinite(values["train/representation_loss"])
     expected_n_steps = 1 if "-walker-" in env_id else 3
     assert model.replay_buffer.n_steps == expected_n_steps
-    if algo in ("hpg_td3", "hpg_sac"):  # the paper's table on states too (the classes' state defaults differ)
+    if algo == "hpg_sac":  # the paper's table on states too (HomomorphicSAC's state defaults differ)
         assert model.defaults == "paper"
         for name, value in type(model).default_tables["paper"].items():
             if name in ("tau", "target_policy_noise", "target_noise_clip", "ent_coef", "policy_delay"):

@@ -14,32 +14,6 @@ from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 
 HPG_UPDATES = ("sum", "independent", "hpg_only")
 
-#: HomomorphicTD3's two tables of defaults (``defaults=``): the arguments not given come from one of them.
-#: ``"paper"``: the paper's table 3 and the authors' configs (DrQ-v2's exploration schedule), tuned for pixels.
-#: ``"states"``: SB3 TD3's settings (learning rate, tau, target smoothing N(0, 0.2) clipped at 0.5, 1-step targets) with
-#: a constant exploration SD 0.1 (SB3's docs' N(0, 0.1)), chosen by measurement on state tasks
-#: (``benchmarks/RESULTS.md``, "Issue 22").
-DEFAULT_TABLES: dict[str, dict[str, Any]] = {
-    "paper": {
-        "learning_rate": 1e-4,
-        "n_steps": 3,
-        "tau": 0.01,
-        "target_policy_noise": None,
-        "target_noise_clip": 0.3,
-        "exploration_noise_initial": 1.0,
-        "exploration_noise_final": 0.1,
-    },
-    "states": {
-        "learning_rate": 1e-3,
-        "n_steps": 1,
-        "tau": 0.005,
-        "target_policy_noise": 0.2,
-        "target_noise_clip": 0.5,
-        "exploration_noise_initial": 0.1,
-        "exploration_noise_final": 0.1,
-    },
-}
-
 
 class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     """
@@ -66,15 +40,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
 
     Defaults follow the paper's table 3 where they differ from DrQV2's: one gradient step per env step
     (``train_freq=1``), the actor and the targets every 2 (``policy_delay=2``, ``target_update_interval=2``), hidden
-    layers of 256, a Polyak target encoder (``target_encoder=True``). Two tables (``defaults``,
-    :data:`DEFAULT_TABLES`) fill ``learning_rate``, ``n_steps``, ``tau``, ``target_policy_noise``,
-    ``target_noise_clip`` and ``exploration_noise_initial`` / ``_final`` when they are not given: ``"paper"`` (image
-    observations, by default): lr 1e-4, n-step 3, tau 0.01, DrQ-v2's target smoothing by the exploration SD clipped
-    at 0.3, exploration linear(1.0 -> 0.1) over 1e5 steps (the authors' configs; the paper's table says 1e6);
-    ``"states"`` (vector observations, by default): SB3 TD3's settings, lr 1e-3, 1-step targets, tau 0.005, target
-    smoothing N(0, 0.2) clipped at 0.5, a constant exploration SD 0.1 (the paper's table measured behind SB3's TD3
-    on state tasks, ``benchmarks/RESULTS.md``, "Issue 22"). Walker tasks use ``n_steps=1`` and ``batch_size=512`` in
-    the paper.
+    layers of 256, a Polyak target encoder (``target_encoder=True``); exploration linear(1.0 -> 0.1) over 1e5 steps
+    (the authors' configs, as DrQ-v2; the paper's table says 1e6). Walker tasks use ``n_steps=1`` and
+    ``batch_size=512`` in the paper.
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -85,21 +53,17 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         without gradient, DrQ-v2)
     :param hpg_update: how DPG and HPG update the actor (paper appendix F.3): ``"sum"`` (one step on the summed
         loss, default), ``"independent"`` (a DPG step, then an HPG step), ``"hpg_only"`` (HPG only)
-    :param defaults: the table of the arguments not given: ``"paper"``, ``"states"`` or ``"auto"`` (``"paper"`` for
-        image observations, ``"states"`` otherwise; see above)
     :param kwargs: the options of the abstract side (:class:`~sb3_hpg.common.off_policy.AbstractSideOptions`:
         ``abstract_side``, ``lax_loss_coef``, ``transition_loss_coef``, ``reward_loss_coef``,
         ``lax_transition_weight``, ``single_critic``, ``detach_abstract_critic_inputs``, ``action_spread_coef``,
         ``action_spread_target``, ``diagnostics_interval``) and the arguments of :class:`~sb3_hpg.DrQV2`
         (``learning_rate``, ``buffer_size``, ``learning_starts``, ``batch_size``, ``tau``, ``gamma``, ``n_steps``,
-        ``target_policy_noise``, ``target_noise_clip``, ``exploration_noise_*`` (the table's when not given),
-        ``augment_images``,
+        ``target_policy_noise``, ``target_noise_clip``, ``exploration_noise_*``, ``augment_images``,
         ``mixed_precision``, ``policy_kwargs`` (``abstract_state_dim``, ``abstract_action_dim``,
         ``homomorphism_net_arch``, ``net_arch``, ...), ``verbose``, ``seed``, ``device``, ...)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
-    default_tables: ClassVar[dict[str, dict[str, Any]]] = DEFAULT_TABLES
     policy: HomomorphicTD3Policy
 
     def __init__(
@@ -111,13 +75,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         target_update_interval: int = 2,
         target_encoder: bool = True,
         hpg_update: str = "sum",
-        defaults: str = "auto",
         **kwargs: Any,
     ):
-        env, table = self._default_table(defaults, env, kwargs.get("verbose", 0))
-        for name, value in table.items():
-            kwargs.setdefault(name, value)
-        self.defaults = defaults
         if hpg_update not in HPG_UPDATES:
             raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
         options = AbstractSideOptions.pop_from(kwargs)
