@@ -50,11 +50,14 @@ def trained(algo_class: type[OffPolicyAlgorithm], **kwargs) -> OffPolicyAlgorith
     ids=["hpg_td3", "hpg_sac", "dbc", "deepmdp"],
 )
 def test_no_per_step_host_syncs_beyond_sb3s(algo_class, baseline, kwargs) -> None:
-    ours, sb3 = syncs_per_step(trained(algo_class, **kwargs)), syncs_per_step(trained(baseline))
+    model = trained(algo_class, **kwargs)
+    ours, sb3 = syncs_per_step(model), syncs_per_step(trained(baseline))
     # SB3 (TD3 16.5, SAC 25 per step here) logs its losses with .item() each step, and its foreach Adam reads every
     # parameter's step counter with one (a CPU tensor: no device sync). Ours: none per gradient step for
-    # HomomorphicTD3, at most one per actor update (every second step) where an SB3 distribution checks its input.
-    assert ours <= 0.5 < sb3
+    # HomomorphicTD3, at most one per actor update (every policy_delay steps) where an SB3 distribution checks its
+    # input.
+    assert ours <= 1 / model.policy_delay
+    assert ours < sb3 / 10
     if algo_class is HomomorphicTD3:
         assert ours == 0
 
