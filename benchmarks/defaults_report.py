@@ -58,6 +58,7 @@ def main() -> None:
     from rliable import library as rly
     from rliable import metrics
 
+    np.random.seed(0)  # rliable's bootstrap draws from numpy's global generator: the same intervals on every run
     envs = load(args.results)
     env_ids = args.envs or sorted(envs)
     missing = [env_id for env_id in env_ids if env_id not in envs]
