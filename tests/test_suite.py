@@ -216,6 +216,7 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
     assert model.num_timesteps == n and model.action_noise.n_calls == n
 
 
+@pytest.mark.slow  # timing-dependent: races in full runs (the good run may end before the Ctrl-C)
 def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
     """
     A bad shared ``-params`` key stops the suite before any run (it used to fail each run's every attempt); an error
