@@ -31,8 +31,8 @@ ARMS = {
     "hpg_sac states": (HomomorphicSAC, {"defaults": "states"}),
     "hpg_sac states ablation": (HomomorphicSAC, {"defaults": "states", "abstract_side": False}),
     "SB3 SAC": (SAC, {}),
-    "hpg_td3": (HomomorphicTD3, {}),
-    "hpg_td3 ablation": (HomomorphicTD3, {"abstract_side": False}),
+    "hpg_td3": (HomomorphicTD3, {"defaults": "paper"}),
+    "hpg_td3 ablation": (HomomorphicTD3, {"defaults": "paper", "abstract_side": False}),
     "SB3 TD3": (TD3, {}),
 }
 
@@ -49,7 +49,7 @@ def main() -> None:
     fill = args.batch_size + 50
     models = {}
     for label, (algo_class, kwargs) in ARMS.items():
-        paper = algo_class is HomomorphicTD3 or kwargs.get("defaults") == "paper"
+        paper = kwargs.get("defaults") == "paper"
         extra = {"n_steps": 3} if paper else {}
         model = algo_class(
             "MlpPolicy",

@@ -55,7 +55,7 @@ def build(name: str, env, batch_size: int, buffer_size: int, obs: str = "pixels"
     if obs == "states":
         dhpg_kwargs["policy_kwargs"] = dict(net_arch=[256, 256])
     if algo == "HomomorphicTD3":
-        return HomomorphicTD3(policy, env, **dhpg_kwargs)
+        return HomomorphicTD3(policy, env, defaults="paper", **dhpg_kwargs)
     if algo == "TD3":
         return TD3(policy, env, policy_kwargs=policy_kwargs, policy_delay=2, **common)
     if algo == "HomomorphicSAC":  # the paper's table on states too (the figures in RESULTS; its state defaults differ)

@@ -37,7 +37,7 @@ SB3_SAC_SETTINGS = {
     "policy_delay": 1,
     "lifting_samples": 10,
 }
-#: SB3 TD3's settings on the DrQV2 core (candidate state defaults of HomomorphicTD3): SB3's learning rate, tau and
+#: SB3 TD3's settings on the DrQV2 core (HomomorphicTD3's state defaults since issue 22: ``DEFAULT_TABLES["states"]``): SB3's learning rate, tau and
 #: target smoothing (N(0, 0.2) clipped at 0.5), 1-step targets, a constant exploration SD 0.1 (SB3's docs' N(0, 0.1),
 #: DrQ-v2's final SD); actor and targets every 2nd gradient step as SB3's TD3 and the DHPG table
 SB3_TD3_SETTINGS = {
@@ -59,8 +59,10 @@ ARMS = {
     "hpg_sac_paper_ablation": (HomomorphicSAC, {"defaults": "paper", "abstract_side": False}),
     "drq": (DrQ, {}),
     "td3": (TD3, {}),
-    "hpg_td3": (HomomorphicTD3, {}),
+    "hpg_td3": (HomomorphicTD3, {}),  # the paper's table until the TD3 state table (= hpg_td3_sb3) was adopted
     "hpg_td3_ablation": (HomomorphicTD3, {"abstract_side": False}),
+    "hpg_td3_paper": (HomomorphicTD3, {"defaults": "paper"}),
+    "hpg_td3_paper_ablation": (HomomorphicTD3, {"defaults": "paper", "abstract_side": False}),
     "drqv2": (DrQV2, {}),
     "hpg_sac_sb3": (HomomorphicSAC, SB3_SAC_SETTINGS),
     "hpg_sac_sb3_ablation": (HomomorphicSAC, {**SB3_SAC_SETTINGS, "abstract_side": False}),

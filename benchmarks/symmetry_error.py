@@ -373,6 +373,7 @@ def true_homomorphism_model(env_id: str = MOUNTAIN_CAR) -> Any:
         "MlpPolicy",
         env_id,
         policy_kwargs=dict(true_homomorphism=MOUNTAIN_CAR_TRUE_HOMOMORPHISM),
+        defaults="paper",  # the zoo's 3D Mountain Car settings
         buffer_size=1000,
         seed=0,
         device="cpu",

@@ -56,7 +56,7 @@ CASES: dict[str, Callable] = {
     "hsac_mlp_sep": lambda: make_model(HomomorphicSAC, pixels=False, defaults="paper"),
     "hsac_mlp_push": lambda: make_model(HomomorphicSAC, pixels=False, abstract_policy="pushforward", defaults="paper"),
     "hsac_cnn_sep": lambda: make_model(HomomorphicSAC, pixels=True),
-    "htd3_mlp": lambda: make_model(HomomorphicTD3, pixels=False),
+    "htd3_mlp": lambda: make_model(HomomorphicTD3, pixels=False, defaults="paper"),
     "htd3_cnn": lambda: make_model(HomomorphicTD3, pixels=True),
     "dbc_cnn": lambda: representation(DBC, True),
     "deepmdp_mlp": lambda: representation(DeepMDP, False),

@@ -3,6 +3,7 @@
 import copy
 
 import algo_helpers
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -12,6 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from toy_envs import PointImageEnv
 
+import sb3_hpg.td3.algo
 from sb3_hpg import HomomorphicTD3
 from sb3_hpg.common.noise import LinearNormalActionNoise
 
@@ -295,8 +297,8 @@ def test_sb3_conventions_set_env_callbacks_progress_bar_vec_env() -> None:
     assert vec_model.num_timesteps == 80 and vec_model._n_updates > 0
 
 
-def test_default_exploration_noise_is_the_linear_schedule() -> None:
-    model = make_model(pixels=False, exploration_noise_steps=100)
+def test_paper_exploration_noise_is_the_linear_schedule() -> None:
+    model = make_model(pixels=False, exploration_noise_steps=100, defaults="paper")
     assert isinstance(model.action_noise, LinearNormalActionNoise)
     assert model.action_noise.sigma == pytest.approx(1.0)
     for _ in range(50):
@@ -305,6 +307,57 @@ def test_default_exploration_noise_is_the_linear_schedule() -> None:
     for _ in range(100):
         model.action_noise()
     assert model.action_noise.sigma == pytest.approx(0.1)
+
+
+TABLE_ATTRIBUTES = ("learning_rate", "n_steps", "tau", "target_policy_noise", "target_noise_clip")
+
+
+def table_of(model: HomomorphicTD3) -> dict:
+    """The table values as the model holds them (the exploration SDs through its action noise)."""
+    noise = model.action_noise
+    return {
+        **{name: getattr(model, name) for name in TABLE_ATTRIBUTES},
+        "exploration_noise_initial": float(noise._initial_sigma[0]),
+        "exploration_noise_final": float(noise._final_sigma[0]),
+    }
+
+
+def test_defaults_follow_the_observations_and_given_arguments_win(tmp_path) -> None:
+    tables = sb3_hpg.td3.algo.DEFAULT_TABLES
+    states = HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100)
+    assert table_of(states) == tables["states"] and states.replay_buffer.n_steps == 1
+    assert states.action_noise.sigma == pytest.approx(0.1)  # constant: SB3's docs' N(0, 0.1)
+    assert states.actor.optimizer.param_groups[0]["lr"] == 1e-3 == states.critic.optimizer.param_groups[0]["lr"]
+    pixels = HomomorphicTD3("CnnPolicy", PointImageEnv(size=16), buffer_size=100)
+    assert table_of(pixels) == tables["paper"] and pixels.replay_buffer.n_steps == 3
+    paper = HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100, defaults="paper")
+    assert table_of(paper) == tables["paper"] and paper.action_noise.sigma == pytest.approx(1.0)
+    # given arguments win, None included (target_policy_noise=None: the exploration SD, on the states table too)
+    mixed = HomomorphicTD3("MlpPolicy", "Pendulum-v1", buffer_size=100, learning_rate=3e-4, n_steps=2,
+                           target_policy_noise=None, exploration_noise_initial=0.5)  # fmt: skip
+    assert (mixed.learning_rate, mixed.n_steps, mixed.tau, mixed.target_policy_noise) == (3e-4, 2, 0.005, None)
+    assert mixed.action_noise.sigma == pytest.approx(0.5) and mixed.target_noise_clip == 0.5
+    for (algo_class, kwargs), table in [
+        ((HomomorphicTD3, {}), "states"),
+        ((HomomorphicTD3, {"defaults": "paper"}), "paper"),
+    ]:
+        model = algo_class("MlpPolicy", "Pendulum-v1", buffer_size=100, **kwargs)
+        model.save(tmp_path / f"{table}.zip")  # load() with or without a state env: the saved values
+        assert table_of(HomomorphicTD3.load(tmp_path / f"{table}.zip")) == tables[table]
+        loaded = HomomorphicTD3.load(tmp_path / f"{table}.zip", env=gym.make("Pendulum-v1"))
+        assert table_of(loaded) == tables[table] and loaded.replay_buffer.n_steps == tables[table]["n_steps"]
+    with pytest.raises(ValueError, match="defaults must be one of"):
+        HomomorphicTD3("MlpPolicy", "Pendulum-v1", defaults="pixels")
+
+
+def test_states_table_is_sb3_td3s_settings() -> None:
+    """The "states" table is SB3 TD3's own hyper-parameters (the ones it is compared with)."""
+    table = sb3_hpg.td3.algo.DEFAULT_TABLES["states"]
+    td3 = TD3("MlpPolicy", "Pendulum-v1", buffer_size=100)
+    assert (td3.learning_rate, td3.tau, td3.target_policy_noise, td3.target_noise_clip) == (
+        table["learning_rate"], table["tau"], table["target_policy_noise"], table["target_noise_clip"]
+    )  # fmt: skip
+    assert table["n_steps"] == 1 and table["exploration_noise_initial"] == table["exploration_noise_final"] == 0.1
 
 
 def test_same_encoder_class_runs_in_plain_td3() -> None:

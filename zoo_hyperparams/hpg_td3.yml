@@ -40,6 +40,7 @@ _pixels: &pixels
   n_steps: 3
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_class=DrQv2Encoder, features_extractor_kwargs=dict(features_dim=50), abstract_state_dim=50)"
   # hpg_td3 only
+  defaults: paper              # the paper's table for every key not set here (the class default on states differs)
   policy_delay: 2              # the actor every 2 gradient steps
   target_update_interval: 2    # the targets every 2 gradient steps
   target_noise_clip: 0.3       # target / actor-loss action noise: the exploration SD, clipped (DrQ-v2's)
@@ -67,6 +68,7 @@ _states: &states
   n_steps: 3
   policy_kwargs: "dict(net_arch=[256, 256], abstract_state_dim=50)"
   # hpg_td3 only
+  defaults: paper              # the paper's table for every key not set here (the class default on states differs)
   policy_delay: 2              # the actor every 2 gradient steps
   target_update_interval: 2    # the targets every 2 gradient steps
   target_noise_clip: 0.3       # target / actor-loss action noise: the exploration SD, clipped (DrQ-v2's)

@@ -12,6 +12,32 @@ from sb3_hpg.common.type_aliases import TrainLogs
 from sb3_hpg.drqv2.algo import DrQV2
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 
+#: HomomorphicTD3's two tables of defaults (``defaults=``): the keyword arguments not given come from one of them.
+#: ``"paper"``: the paper's table 3 and the authors' deterministic agent (DrQ-v2's settings), tuned for pixels at
+#: 1M frames. ``"states"``: SB3 TD3's settings, chosen by measurement on state tasks (``benchmarks/RESULTS.md``,
+#: "Issue 22"); its constant exploration SD 0.1 is SB3's docs' N(0, 0.1) (and DrQ-v2's final SD).
+#: ``target_policy_noise=None`` (paper) means the current exploration SD.
+DEFAULT_TABLES: dict[str, dict[str, Any]] = {
+    "paper": {
+        "learning_rate": 1e-4,
+        "n_steps": 3,
+        "tau": 0.01,
+        "target_policy_noise": None,
+        "target_noise_clip": 0.3,
+        "exploration_noise_initial": 1.0,
+        "exploration_noise_final": 0.1,
+    },
+    "states": {
+        "learning_rate": 1e-3,
+        "n_steps": 1,
+        "tau": 0.005,
+        "target_policy_noise": 0.2,
+        "target_noise_clip": 0.5,
+        "exploration_noise_initial": 0.1,
+        "exploration_noise_final": 0.1,
+    },
+}
+
 HPG_UPDATES = ("sum", "independent", "hpg_only")
 
 
@@ -38,11 +64,17 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     action a' = pi(s') + clipped noise comes from the online actor (DrQ-v2), shared by the actual and the abstract
     target (a_bar' = g(s', a')).
 
-    Defaults follow the paper's table 3 where they differ from DrQV2's: one gradient step per env step
-    (``train_freq=1``), the actor and the targets every 2 (``policy_delay=2``, ``target_update_interval=2``), hidden
-    layers of 256, a Polyak target encoder (``target_encoder=True``); exploration linear(1.0 -> 0.1) over 1e5 steps
-    (the authors' configs, as DrQ-v2; the paper's table says 1e6). Walker tasks use ``n_steps=1`` and
-    ``batch_size=512`` in the paper.
+    Defaults: two tables (``defaults``, :data:`DEFAULT_TABLES`) fill the keyword arguments not given
+    (``learning_rate``, ``n_steps``, ``tau``, ``target_policy_noise``, ``target_noise_clip``,
+    ``exploration_noise_initial``, ``exploration_noise_final``); an argument given always wins. ``"paper"`` (image
+    observations, by default) is the paper's table 3 and the authors' agent: ``learning_rate=1e-4``, ``n_steps=3``,
+    tau 0.01, target noise = the exploration SD clipped at 0.3, exploration SD linear(1.0 -> 0.1) over 1e5 steps
+    (the authors' configs, as DrQ-v2; the paper's table says 1e6). ``"states"`` (vector observations, by default)
+    is SB3 TD3's settings: ``learning_rate=1e-3``, 1-step targets, tau 0.005, target noise N(0, 0.2) clipped at 0.5,
+    a constant exploration SD 0.1: the paper's table measured behind them on state tasks (``benchmarks/RESULTS.md``,
+    "Issue 22"). Both, where they differ from DrQV2's: one gradient step per env step (``train_freq=1``), the actor
+    and the targets every 2 (``policy_delay=2``, ``target_update_interval=2``), hidden layers of 256, a Polyak
+    target encoder (``target_encoder=True``). Walker tasks use ``n_steps=1`` and ``batch_size=512`` in the paper.
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -53,6 +85,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         without gradient, DrQ-v2)
     :param hpg_update: how DPG and HPG update the actor (paper appendix F.3): ``"sum"`` (one step on the summed
         loss, default), ``"independent"`` (a DPG step, then an HPG step), ``"hpg_only"`` (HPG only)
+    :param defaults: the table of the keyword arguments not given: ``"paper"``, ``"states"`` or ``"auto"``
+        (``"paper"`` for image observations, ``"states"`` otherwise; see above)
     :param kwargs: the options of the abstract side (:class:`~sb3_hpg.common.off_policy.AbstractSideOptions`:
         ``abstract_side``, ``lax_loss_coef``, ``transition_loss_coef``, ``reward_loss_coef``,
         ``lax_transition_weight``, ``single_critic``, ``detach_abstract_critic_inputs``, ``action_spread_coef``,
@@ -64,6 +98,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
+    default_tables: ClassVar[dict[str, dict[str, Any]]] = DEFAULT_TABLES
     policy: HomomorphicTD3Policy
 
     def __init__(
@@ -75,8 +110,13 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         target_update_interval: int = 2,
         target_encoder: bool = True,
         hpg_update: str = "sum",
+        defaults: str = "auto",
         **kwargs: Any,
     ):
+        env, table = self._default_table(defaults, env, kwargs.get("verbose", 0))
+        for name, value in table.items():
+            kwargs.setdefault(name, value)
+        self.defaults = defaults
         if hpg_update not in HPG_UPDATES:
             raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
         options = AbstractSideOptions.pop_from(kwargs)
