@@ -17,6 +17,7 @@ from sb3_hpg import DBC, DrQ, DrQV2, HomomorphicSAC, HomomorphicTD3
 from sb3_hpg.common.torch_layers import DrQv2Encoder
 from sb3_hpg.drqv2.algo import clipped_noisy_action
 from sb3_hpg.sac.algo import DEFAULT_TABLES
+from sb3_hpg.td3.algo import DEFAULT_TABLES as TD3_DEFAULT_TABLES
 
 SMALL = dict(net_arch=[32, 32])
 SMALL_PIXELS = dict(net_arch=[32, 32], features_extractor_kwargs=dict(features_dim=16))
@@ -62,10 +63,13 @@ def test_homomorphic_td3_without_abstract_side_is_drqv2_bit_for_bit(pixels: bool
     # each model right after its construction: SB3 seeds torch's global RNG there, and learn() draws from it
     ablation = make(HomomorphicTD3, pixels, abstract_side=False)
     ablation.learn(300)
-    # DrQV2 with HomomorphicTD3's defaults (the DHPG table) and its layout (shared trunk, target encoder)
+    # DrQV2 with HomomorphicTD3's defaults (the paper's table on pixels, SB3 TD3's settings on states) and its
+    # layout (shared trunk, target encoder)
+    table = TD3_DEFAULT_TABLES["paper" if pixels else "states"]
     drqv2 = make(
         DrQV2,
         pixels,
+        **{name: value for name, value in table.items() if name != "n_steps"},
         policy_kwargs=dict(separate_trunks=False),
         train_freq=1,
         policy_delay=2,

@@ -216,7 +216,6 @@ def test_killed_worker_is_retried_and_resumed(tmp_path):
     assert model.num_timesteps == n and model.action_noise.n_calls == n
 
 
-@pytest.mark.slow  # timing-dependent: races in full runs (the good run may end before the Ctrl-C)
 def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
     """
     A bad shared ``-params`` key stops the suite before any run (it used to fail each run's every attempt); an error
@@ -230,7 +229,9 @@ def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
     assert "learning_rate='fast' in -params: expected a number" in capsys.readouterr().err
     assert not (tmp_path / "td3").exists()
 
-    command = suite_command(tmp_path, 2000, "--num-cpus", "2", "--max-retries", "2")
+    # the good run cannot end before the Ctrl-C (10^6 steps), whatever the machine's load: the test waits for it
+    # to train, never for a number of steps
+    command = suite_command(tmp_path, 1_000_000, "--num-cpus", "2", "--max-retries", "2")
     command[command.index("--algos") + 1 : command.index("--envs")] = ["td3", "bad=td3"]
     command[command.index("--seeds") + 1 : command.index("-f")] = ["0"]
     command += ["--algo-params", "bad", "policy_kwargs:dict(net_arch='x')"]  # fails when the model is built
@@ -245,9 +246,16 @@ def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
                 break
             assert process.poll() is None, process.stdout.read()[-3000:]
             time.sleep(0.2)
+        else:
+            pytest.fail(f"the good run did not train or the bad one did not end in 600 s:\n{process_tree()}")
         time.sleep(1.0)
         process.send_signal(signal.SIGINT)  # Ctrl-C of the driver
-        output, _ = process.communicate(timeout=120)
+        stopped = time.time()
+        try:
+            output, _ = process.communicate(timeout=300)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the suite did not stop within 300 s of the Ctrl-C; its processes:\n{process_tree()}")
+        print(f"the suite stopped {time.time() - stopped:.1f} s after the Ctrl-C")
     finally:
         if process.poll() is None:
             process.kill()
@@ -268,6 +276,19 @@ def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
     header = (good / "suite_attempt1.log").read_text()
     assert f"# training nice {os.getpriority(os.PRIO_PROCESS, 0)} " in header, header[:600]
     assert not (tmp_path / ".sb3_hpg_suite" / "driver.lock").read_text()  # released
+    # and the good run's training process is gone (it would train 10^6 steps)
+    pid = int((good / "suite_run.pid").read_text().split()[0])
+    deadline = time.time() + 30
+    while Path(f"/proc/{pid}").exists() and time.time() < deadline:
+        time.sleep(0.5)
+    assert not Path(f"/proc/{pid}").exists(), process_tree()
+
+
+def process_tree() -> str:
+    """The machine's process tree (for a failure message)."""
+    return subprocess.run(["ps", "-eo", "pid,ppid,etime,args", "--forest"], capture_output=True, text=True).stdout[
+        -6000:
+    ]
 
 
 def _free_port() -> int:
