@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -254,7 +255,10 @@ def test_failing_run_is_reported_with_its_log(tmp_path, capsys):
         try:
             output, _ = process.communicate(timeout=300)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"the suite did not stop within 300 s of the Ctrl-C; its processes:\n{process_tree()}")
+            pytest.fail(
+                f"the suite did not stop within 300 s of the Ctrl-C; its processes:\n{process_tree()}\n"
+                f"the driver's stack:\n{python_stack(process.pid)}"
+            )
         print(f"the suite stopped {time.time() - stopped:.1f} s after the Ctrl-C")
     finally:
         if process.poll() is None:
@@ -289,6 +293,14 @@ def process_tree() -> str:
     return subprocess.run(["ps", "-eo", "pid,ppid,etime,args", "--forest"], capture_output=True, text=True).stdout[
         -6000:
     ]
+
+
+def python_stack(pid: int) -> str:
+    """The Python stacks of process ``pid`` where py-spy is installed (for a failure message)."""
+    if shutil.which("py-spy") is None:
+        return "(py-spy is not installed)"
+    dump = subprocess.run(["py-spy", "dump", "--pid", str(pid)], capture_output=True, text=True, timeout=60)
+    return (dump.stdout + dump.stderr)[-6000:]
 
 
 def _free_port() -> int:
@@ -680,3 +692,16 @@ def test_a_local_ray_that_times_out_is_started_again(monkeypatch, capsys):
     calls.clear()
     with pytest.raises(SuiteError, match=r"did not start in 2 tries \(The current node timed out"):
         init_local_ray(2, None, attempts=2)
+
+
+def test_stop_request_sets_a_flag_then_stops() -> None:
+    """The driver's first Ctrl-C / SIGTERM only sets a flag (read by its loop, never raised inside Ray); a second one
+    stops at once."""
+    from sb3_hpg.suite.runner import _Stop, _StopRequest
+
+    stop = _StopRequest()
+    assert not stop
+    stop(signal.SIGINT, None)
+    assert stop and stop.signal == "SIGINT"
+    with pytest.raises(_Stop):
+        stop(signal.SIGTERM, None)

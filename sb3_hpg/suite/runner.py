@@ -875,7 +875,26 @@ def start_reaper() -> subprocess.Popen | None:
 
 
 class _Stop(Exception):
-    """SIGTERM of the driver, handled as Ctrl-C."""
+    """A second Ctrl-C / SIGTERM of the driver while the first is being handled."""
+
+
+class _StopRequest:
+    """
+    The driver's SIGINT / SIGTERM handler: the first signal only sets a flag, which the driver's loop reads between
+    Ray calls (every 0.5 s at most), so that no exception is raised inside Ray's own code (a KeyboardInterrupt there
+    could leave the driver hung in a later Ray call, seen under load); a second signal raises :class:`_Stop`.
+    """
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.signal is not None:
+            raise _Stop
+        self.signal = signal.Signals(signum).name
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
 
 
 def _drive(
@@ -906,10 +925,8 @@ def _drive(
         )
         pending[ref] = run
 
-    def stop(signum: int, frame: Any) -> None:
-        raise _Stop
-
-    previous = signal.signal(signal.SIGTERM, stop)
+    stop = _StopRequest()
+    previous = {signum: signal.signal(signum, stop) for signum in (signal.SIGINT, signal.SIGTERM)}
     interrupted = False
     try:
         for run in runs.values():
@@ -930,7 +947,7 @@ def _drive(
                 if identities is not None:
                     _write_identity(run_dir, identities[run.spec.name])
                 submit(run)
-        while pending:
+        while pending and not stop:
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
             for ref in ready:
                 run = pending.pop(ref)
@@ -944,7 +961,11 @@ def _drive(
                         display.message(
                             f"{run.spec.name}: FAILED after {run.attempts} attempts ({run.error}); log {run.log}"
                         )
-            for name, fields in ray.get(board.snapshot.remote()).items():
+            try:
+                snapshot = ray.get(board.snapshot.remote(), timeout=30)
+            except ray.exceptions.GetTimeoutError:  # an overloaded node: the display waits for the next one
+                snapshot = {}
+            for name, fields in snapshot.items():
                 run = runs[name]
                 if run.state in ("queued", "running") and fields.get("attempt") == run.attempts:
                     run.steps, run.fps = int(fields.get("steps", 0)), float(fields.get("fps", 0.0))
@@ -953,13 +974,16 @@ def _drive(
                     run.log = fields.get("log", run.log)
                     run.state = "running"
             display.refresh(runs, args.n_timesteps)
+        if stop:
+            raise _Stop
     except (KeyboardInterrupt, _Stop):
         interrupted = True
         for run in runs.values():
             if run.state in ("pending", "queued", "running", "retrying"):
                 run.state, run.error = "interrupted", "the suite was stopped (Ctrl-C / SIGTERM)"
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         display.close()
         _write_status(folder, runs)
     failed = [r for r in runs.values() if r.state == "failed"]
