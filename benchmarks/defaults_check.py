@@ -23,32 +23,15 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_hpg import DrQ, DrQV2, HomomorphicSAC, HomomorphicTD3
+from sb3_hpg.sac.algo import DEFAULT_TABLES as SAC_DEFAULT_TABLES
+from sb3_hpg.td3.algo import DEFAULT_TABLES as TD3_DEFAULT_TABLES
 
-#: SB3 SAC's settings on the DrQ core (candidate state defaults of HomomorphicSAC, issue 22 item 5): SB3's learning
-#: rate, temperature (init 1, learned at the learning rate), tau, 1-step targets, actor and targets every gradient step;
-#: K = 10 lifting samples (as good as 100 on cartpole at half the cost, RESULTS "Issue 22")
-SB3_SAC_SETTINGS = {
-    "learning_rate": 3e-4,
-    "n_steps": 1,
-    "ent_coef": "auto",
-    "ent_coef_learning_rate": None,
-    "tau": 0.005,
-    "target_update_interval": 1,
-    "policy_delay": 1,
-    "lifting_samples": 10,
-}
-#: SB3 TD3's settings on the DrQV2 core (HomomorphicTD3's state defaults since issue 22: ``DEFAULT_TABLES["states"]``): SB3's learning rate, tau and
-#: target smoothing (N(0, 0.2) clipped at 0.5), 1-step targets, a constant exploration SD 0.1 (SB3's docs' N(0, 0.1),
-#: DrQ-v2's final SD); actor and targets every 2nd gradient step as SB3's TD3 and the DHPG table
-SB3_TD3_SETTINGS = {
-    "learning_rate": 1e-3,
-    "n_steps": 1,
-    "tau": 0.005,
-    "target_policy_noise": 0.2,
-    "target_noise_clip": 0.5,
-    "exploration_noise_initial": 0.1,
-    "exploration_noise_final": 0.1,
-}
+#: SB3 SAC's settings on the DrQ core with K = 10 lifting samples: HomomorphicSAC's state defaults since issue 22
+#: (the arms ``hpg_sac_sb3*`` passed them explicitly before they were the class's table)
+SB3_SAC_SETTINGS = dict(SAC_DEFAULT_TABLES["states"])
+#: SB3 TD3's settings on the DrQV2 core: HomomorphicTD3's state defaults since issue 22 (the arms ``hpg_td3_sb3*``
+#: passed them explicitly before they were the class's table); actor and targets every 2nd gradient step as SB3's TD3
+SB3_TD3_SETTINGS = dict(TD3_DEFAULT_TABLES["states"])
 
 #: arm -> (class, keyword arguments besides the env and the seed): each with its own defaults
 ARMS = {
@@ -59,7 +42,7 @@ ARMS = {
     "hpg_sac_paper_ablation": (HomomorphicSAC, {"defaults": "paper", "abstract_side": False}),
     "drq": (DrQ, {}),
     "td3": (TD3, {}),
-    "hpg_td3": (HomomorphicTD3, {}),  # the paper's table until the TD3 state table (= hpg_td3_sb3) was adopted
+    "hpg_td3": (HomomorphicTD3, {}),  # the paper's table in runs before issue 22's TD3 state table (= hpg_td3_sb3)
     "hpg_td3_ablation": (HomomorphicTD3, {"abstract_side": False}),
     "hpg_td3_paper": (HomomorphicTD3, {"defaults": "paper"}),
     "hpg_td3_paper_ablation": (HomomorphicTD3, {"defaults": "paper", "abstract_side": False}),
