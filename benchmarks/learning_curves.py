@@ -59,7 +59,8 @@ def algo_spec(
     or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
     the authors' detached abstract critic; ``grad`` sets ``False``), ``spread`` (``action_spread_coef=1``),
     ``abstract`` (``lift_to="abstract"``), ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``.
-    HomomorphicTD3: ``hpg_td3`` with ``det``, ``grad`` or ``spread``. An option no token names keeps the package
+    HomomorphicTD3: ``hpg_td3`` with ``det``, ``grad`` or ``spread``. Both: ``ablation`` (``abstract_side=False``,
+    the exact ablation: the same configuration with the abstract side off). An option no token names keeps the package
     default (``config.yml`` of each run records every value).
 
     :raises ValueError: an unknown name or token
@@ -84,6 +85,8 @@ def algo_spec(
                 params["detach_abstract_critic_inputs"] = detach[token]
             elif token == "spread":
                 params["action_spread_coef"] = 1.0
+            elif token == "ablation":
+                params["abstract_side"] = False
             else:
                 raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
         return "hpg_td3", dict(params, exploration_noise_steps=noise_steps), policy_kwargs
@@ -115,6 +118,8 @@ def algo_spec(
                 params["ent_coef_learning_rate"] = 0.1
             elif token == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
                 policy_kwargs["abstract_action_dim"] = 1
+            elif token == "ablation":  # the exact ablation: the abstract side off, everything else the same
+                params["abstract_side"] = False
             elif token == "true":  # "DHPG + true (f, g)"
                 if true_homomorphism is None:
                     raise ValueError("the 'true' token needs --true-homomorphism")
