@@ -22,6 +22,8 @@ NAMES = [
     "hpg_sac_abstract_hpgonly_ownalpha_alphalr01",
     "hpg_td3_det_spread",
     "hpg_td3",
+    "hpg_sac_sep_w1_grad_ablation",
+    "hpg_td3_grad_ablation",
     "td3",
     "sac",
 ]
@@ -54,6 +56,12 @@ def test_every_configuration_is_a_valid_suite_grid(env_id, tmp_path):
     assert params["hpg_sac_push_grad_spread"]["action_spread_coef"] == "1.0"
     assert "abstract_action_dim=1" in params["hpg_sac_sep_w10_det_collapse"]["policy_kwargs"]
     assert params["hpg_sac_abstract_hpgonly_ownalpha_alphalr01"]["ent_coef_learning_rate"] == "0.1"
+    # the exact ablation: the named configuration with only the abstract side off
+    for name in ("hpg_sac_sep_w1_grad", "hpg_td3_grad"):
+        configuration, ablation = lc.algo_spec(name, 20000), lc.algo_spec(f"{name}_ablation", 20000)
+        assert ablation[0] == configuration[0] and ablation[2] == configuration[2]
+        assert ablation[1] == {**configuration[1], "abstract_side": False}
+    assert params["hpg_td3_grad_ablation"]["abstract_side"] == "False" and "abstract_side" not in params["hpg_td3"]
     assert params["hpg_td3"]["exploration_noise_steps"] == "10000"
     assert params["td3"]["noise_std_schedule_steps"] == "10000" and "noise_type" not in params["hpg_td3"]
     assert params["sac"]["noise_type"] == "'ornstein-uhlenbeck'" and params["sac"]["noise_std"] == "0.75"
