@@ -5,7 +5,8 @@ Each ``--runs LABEL=FOLDER`` is one arm: an rl-zoo3 algorithm folder (``<FOLDER>
 ``sb3-hpg suite`` / ``sb3-hpg train`` write them). For every env and every ``--pairs A:B`` the script reports the arms'
 final returns by seed, IQM [95% CI] of the normalised score (``sb3_hpg.suite.tasks.normalise``), the IQM difference
 A - B [95% CI] (stratified bootstrap over runs, rliable) and P(A > B) [95% CI] (rliable's probability of improvement),
-on the seeds both arms ran, with the minutes per run (the monitor file's last ``t``); and it plots the mean
+on the seeds both arms ran, with the minutes per run (the monitor file's last ``t``; runs resumed after an interruption
+are left out of the minutes, as the monitor's clock restarts); and it plots the mean
 evaluation curves with 95% bootstrap bands. Example (cartpole swingup, states, seeds 10-14)::
 
     python benchmarks/ablation_evidence.py --envs DMC-cartpole-swingup-v0 --at 20000 \\
@@ -39,7 +40,8 @@ def load_arm(folder: Path, env_id: str) -> dict[int, dict]:
             steps, returns = np.asarray(data["timesteps"]), np.asarray(data["results"], dtype=float).mean(axis=1)
         minutes = None
         monitors = sorted(path.parent.glob("*.monitor.csv"))
-        if monitors:
+        resumed = any(path.parent.glob("suite_attempt[2-9]*.log"))  # the monitor's clock restarts on a resume
+        if monitors and not resumed:
             with open(monitors[0]) as file:
                 rows = [row for row in csv.reader(line for line in file if not line.startswith("#")) if row]
             if len(rows) > 1:
@@ -69,6 +71,12 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", required=True)
     parser.add_argument("--at", type=int, required=True, help="agent steps of the final scores")
     parser.add_argument("--reps", type=int, default=5000, help="bootstrap replications")
+    parser.add_argument(
+        "--success-above",
+        type=float,
+        default=None,
+        help="also count the seeds whose final return exceeds this (3D Mountain Car: 0, the goal reached)",
+    )
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
@@ -95,9 +103,10 @@ def main() -> None:
         lines += [
             f"## {env_id}",
             "",
-            "| arm | seeds | final returns by seed | mean | IQM [95% CI] (normalised) | minutes per run |",
+            "| arm | seeds | final returns by seed | mean | IQM [95% CI] (normalised) | minutes per run |"
+            + (f" final return > {args.success_above:g} |" if args.success_above is not None else ""),
         ]
-        lines += ["|---|---|---|---:|---:|---:|"]
+        lines += ["|---|---|---|---:|---:|---:|" + ("---:|" if args.success_above is not None else "")]
         for label, runs in complete.items():
             if not runs:
                 lines.append(f"| {label} | none reached {args.at} steps | | | | |")
@@ -117,10 +126,14 @@ def main() -> None:
                 iqm_ci=[float(c) for c in np.ravel(ci[label])],
                 minutes=minutes,
             )
+            success = ""
+            if args.success_above is not None:
+                entry["arms"][label]["successes"] = int((finals > args.success_above).sum())
+                success = f" {entry['arms'][label]['successes']} of {len(seeds)} |"
             minute_text = f"{min(minutes):.1f}-{max(minutes):.1f}" if minutes else "-"
             lines.append(
                 f"| {label} | {', '.join(map(str, seeds))} | {', '.join(f'{v:.0f}' for v in finals)} | {finals.mean():.1f} "
-                f"| **{point[label][0]:.3f}** [{ci[label][0][0]:.3f}, {ci[label][1][0]:.3f}] | {minute_text} |"
+                f"| **{point[label][0]:.3f}** [{ci[label][0][0]:.3f}, {ci[label][1][0]:.3f}] | {minute_text} |{success}"
             )
             steps = runs[seeds[0]]["steps"]
             steps = steps[steps <= args.at]

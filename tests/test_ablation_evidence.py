@@ -1,0 +1,50 @@
+"""
+``benchmarks/ablation_evidence.py``: the evidence tables read from rl-zoo3 run folders (``evaluations.npz`` and the
+monitor file, as ``sb3-hpg suite`` writes them): pairs on the seeds both arms ran, the goal count, the minutes of
+runs that were never resumed.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "ablation_evidence.py"
+ENV = "MountainCar3D-v0"
+
+
+def write_run(folder: Path, seed: int, finals: float, minutes: float, resumed: bool = False) -> None:
+    run = folder / f"{ENV}_{seed + 1}"
+    run.mkdir(parents=True)
+    steps = np.array([2000, 4000])
+    results = np.array([[-5.0] * 3, [finals] * 3])
+    np.savez(run / "evaluations.npz", timesteps=steps, results=results, ep_lengths=np.ones_like(results))
+    (run / "0.monitor.csv").write_text(
+        f'#{{"t_start": 0, "env_id": "{ENV}"}}\nr,l,t\n1.0,10,1.0\n2.0,10,{minutes * 60}\n'
+    )
+    (run / "suite_attempt1.log").write_text("")
+    if resumed:
+        (run / "suite_attempt2.log").write_text("")
+
+
+def test_pairs_use_common_seeds_and_count_goals(tmp_path):
+    dhpg, ablation = tmp_path / "dhpg", tmp_path / "ablation"
+    for seed in (0, 1, 2):
+        write_run(dhpg, seed, finals=90.0 + seed, minutes=6.0)
+    for seed in (0, 1, 2, 3):  # seed 3 only in the ablation: not in the pair
+        write_run(ablation, seed, finals=-1.0 if seed < 2 else 95.0, minutes=3.0, resumed=seed == 1)
+    out = tmp_path / "out"
+    command = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "4000", "--success-above", "0", "--reps", "200"]
+    command += ["--runs", f"dhpg={dhpg}", f"ablation={ablation}", "--pairs", "dhpg:ablation", "--out", str(out)]
+    subprocess.run(command, check=True, capture_output=True)
+    entry = json.loads((out / "evidence.json").read_text())["envs"][ENV]
+    assert entry["arms"]["dhpg"]["successes"] == 3 and entry["arms"]["ablation"]["successes"] == 2
+    assert entry["arms"]["ablation"]["seeds"] == [0, 1, 2, 3]
+    assert entry["arms"]["ablation"]["minutes"] == [3.0, 3.0, 3.0]  # the resumed seed 1 is left out
+    pair = entry["pairs"]["dhpg:ablation"]
+    assert pair["seeds"] == [0, 1, 2]
+    # 2 of 3 common seeds: dhpg far ahead, 1 of 3: 92 against 95
+    assert np.isclose(pair["probability_of_improvement"], 6 / 9)
+    assert "3 of 3" in (out / "evidence.md").read_text() and (out / "curves.png").is_file()
