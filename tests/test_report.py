@@ -127,6 +127,7 @@ def test_report_files(report, fixture_folder):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     assert "Left out (not run by every algorithm): sac/DMC-cheetah-run-v0." in text
     assert "| hpg_td3 | 5 | 5 | 5 |" in text
+    assert f"(0, 1000): {', '.join(TASKS)})" in text  # each task's normalisation range, named
     assert "Runs per algorithm differ" not in text and "One run only" not in text
 
 

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from sb3_hpg.suite.run import DONE_FILE
-from sb3_hpg.suite.tasks import action_repeat, normalise
+from sb3_hpg.suite.tasks import action_repeat, normalise, score_range
 from sb3_hpg.zoo.exp_manager import ZooConfigError
 from sb3_hpg.zoo.helpers import trained_env_kwargs
 
@@ -406,12 +406,22 @@ def _run_count_notes(counts: dict[str, int]) -> list[str]:
     return [line for note in notes for line in ("", note)]
 
 
+def _ranges_text(tasks: Sequence[str]) -> str:
+    """The (min, max) return of each task, tasks of one range together: ``"(0, 1000): A, B; (0, 100): C"``."""
+    by_range: dict[tuple[float, float], list[str]] = {}
+    for task in tasks:
+        by_range.setdefault(score_range(task), []).append(task)
+    return "; ".join(f"({low:g}, {high:g}): {', '.join(names)}" for (low, high), names in by_range.items())
+
+
 def _markdown(folder: Path, table: ScoreTable, results: dict[str, Any], files: dict[str, str], reps: int) -> str:
     lines = [
         f"# Report: {folder}",
         "",
         f"{len(table.algos)} algorithms x {len(table.tasks)} tasks; scores at {table.steps} agent steps (the last "
-        "evaluation at or before it), normalised per task (`sb3_hpg.suite.tasks`: dm_control return / 1000). "
+        "evaluation at or before it), normalised per task as (return - min) / (max - min) (`sb3_hpg.suite.tasks`: "
+        + _ranges_text(table.tasks)
+        + "). "
         f"Stratified bootstrap 95% confidence intervals, {reps} replications (rliable).",
         "",
         "## Runs",
