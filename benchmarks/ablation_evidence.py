@@ -109,7 +109,10 @@ def main() -> None:
         lines += ["|---|---|---|---:|---:|---:|" + ("---:|" if args.success_above is not None else "")]
         for label, runs in complete.items():
             if not runs:
-                lines.append(f"| {label} | none reached {args.at} steps | | | | |")
+                lines.append(
+                    f"| {label} | none reached {args.at} steps | | | | |"
+                    + (" |" if args.success_above is not None else "")
+                )
                 continue
             seeds = sorted(runs)
             finals = np.array([score_at(runs[s], args.at) for s in seeds])

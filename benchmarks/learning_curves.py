@@ -68,6 +68,9 @@ def algo_spec(
     noise_steps = max(steps // 2, 1)
     name = LEGACY_NAMES.get(name, name)
     tokens = name.split("_")[2:] if name.startswith(("hpg_td3", "hpg_sac")) else []
+    # the exact ablation of either family: the named configuration with the abstract side off, nothing else changed
+    ablation = "ablation" in tokens
+    tokens = [token for token in tokens if token != "ablation"]
     detach = {"det": True, "grad": False}
     net = list(hidden or HIDDEN)
     policy_kwargs: dict[str, Any] = dict(net_arch=net)
@@ -85,10 +88,10 @@ def algo_spec(
                 params["detach_abstract_critic_inputs"] = detach[token]
             elif token == "spread":
                 params["action_spread_coef"] = 1.0
-            elif token == "ablation":
-                params["abstract_side"] = False
             else:
                 raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
+        if ablation:
+            params["abstract_side"] = False
         return "hpg_td3", dict(params, exploration_noise_steps=noise_steps), policy_kwargs
     if name.startswith("hpg_sac") or name == "sac":
         params = dict(ent_coef="auto_0.01", target_update_interval=2)
@@ -118,14 +121,14 @@ def algo_spec(
                 params["ent_coef_learning_rate"] = 0.1
             elif token == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
                 policy_kwargs["abstract_action_dim"] = 1
-            elif token == "ablation":  # the exact ablation: the abstract side off, everything else the same
-                params["abstract_side"] = False
             elif token == "true":  # "DHPG + true (f, g)"
                 if true_homomorphism is None:
                     raise ValueError("the 'true' token needs --true-homomorphism")
                 policy_kwargs["true_homomorphism"] = true_homomorphism
             else:
                 raise ValueError(f"unknown HomomorphicSAC token {token!r} in {name!r}")
+        if ablation:
+            params["abstract_side"] = False
         return "hpg_sac", params, policy_kwargs
     raise ValueError(f"unknown algorithm configuration {name!r}")
 
