@@ -7,7 +7,10 @@ final returns by seed, IQM [95% CI] of the normalised score (``sb3_hpg.suite.tas
 A - B [95% CI] (stratified bootstrap over runs, rliable) and P(A > B) [95% CI] (rliable's probability of improvement),
 on the seeds both arms ran, with the minutes per run (the monitor file's last ``t``; runs resumed after an interruption
 are left out of the minutes, as the monitor's clock restarts); and it plots the mean
-evaluation curves with 95% bootstrap bands. Example (cartpole swingup, states, seeds 10-14)::
+evaluation curves with 95% bootstrap bands. With ``--success-above X`` it also counts the seeds whose final return
+exceeds X (95% Wilson interval), compares the counts of each pair (Fisher's exact test) and plots the fraction of
+evaluation episodes past X (3D Mountain Car, X = 0: the goal reached; the paper's 3D Mountain Car figure read as a
+rate). Example (cartpole swingup, states, seeds 10-14)::
 
     python benchmarks/ablation_evidence.py --envs DMC-cartpole-swingup-v0 --at 20000 \\
         --runs hpg_sac=/work/runs/cartpole_hsac/hpg_sac hpg_sac_ablation=/work/runs/cartpole_ablation/hpg_sac_ablation \\
@@ -37,7 +40,7 @@ def load_arm(folder: Path, env_id: str) -> dict[int, dict]:
         if not run_id.isdigit():
             continue
         with np.load(path) as data:
-            steps, returns = np.asarray(data["timesteps"]), np.asarray(data["results"], dtype=float).mean(axis=1)
+            steps, episodes = np.asarray(data["timesteps"]), np.asarray(data["results"], dtype=float)
         minutes = None
         monitors = sorted(path.parent.glob("*.monitor.csv"))
         resumed = any(path.parent.glob("suite_attempt[2-9]*.log"))  # the monitor's clock restarts on a resume
@@ -47,15 +50,41 @@ def load_arm(folder: Path, env_id: str) -> dict[int, dict]:
             if len(rows) > 1:
                 minutes = float(rows[-1][2]) / 60
         finished = (path.parent / "suite_done.json").is_file()
-        runs[int(run_id) - 1] = dict(steps=steps, returns=returns, minutes=minutes, finished=finished)
+        runs[int(run_id) - 1] = dict(
+            steps=steps, returns=episodes.mean(axis=1), episodes=episodes, minutes=minutes, finished=finished
+        )
     return runs
 
 
-def score_at(run: dict, at: int) -> float:
-    index = np.searchsorted(run["steps"], at, side="right") - 1
+def eval_index(run: dict, at: int) -> int:
+    """Index of the last evaluation at or before ``at`` agent steps."""
+    index = int(np.searchsorted(run["steps"], at, side="right")) - 1
     if index < 0 or run["steps"][-1] < at:
         raise ValueError(f"a run has not reached {at} steps (last evaluation {run['steps'][-1]})")
-    return float(run["returns"][index])
+    return index
+
+
+def score_at(run: dict, at: int) -> float:
+    return float(run["returns"][eval_index(run, at)])
+
+
+def success_rate_at(run: dict, at: int, above: float) -> float:
+    """Fraction of the evaluation episodes at ``at`` steps whose return exceeds ``above``."""
+    return float((run["episodes"][eval_index(run, at)] > above).mean())
+
+
+def wilson_interval(successes: int, trials: int) -> list[float]:
+    """95% Wilson score interval of a success rate (``scipy.stats.binomtest``)."""
+    from scipy.stats import binomtest
+
+    interval = binomtest(successes, trials).proportion_ci(confidence_level=0.95, method="wilson")
+    return [float(interval.low), float(interval.high)]
+
+
+def bootstrap_band(curves: np.ndarray) -> np.ndarray:
+    """2.5 and 97.5 percentiles of the mean over seeds (rows), 1000 seeded bootstrap resamples of the seeds."""
+    boot = np.random.default_rng(0).choice(len(curves), size=(1000, len(curves)))
+    return np.percentile(curves[boot].mean(axis=1), [2.5, 97.5], axis=0)
 
 
 def iqm(scores: np.ndarray) -> float:
@@ -92,7 +121,8 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(args.envs), figsize=(6 * len(args.envs), 4), squeeze=False)
+    rows = 1 if args.success_above is None else 2  # the goal-reaching rate below the returns
+    fig, axes = plt.subplots(rows, len(args.envs), figsize=(6 * len(args.envs), 4 * rows), squeeze=False)
     for env_index, env_id in enumerate(args.envs):
         data = {label: load_arm(Path(folder), env_id) for label, folder in arms.items()}
         complete = {
@@ -104,7 +134,11 @@ def main() -> None:
             f"## {env_id}",
             "",
             "| arm | seeds | final returns by seed | mean | IQM [95% CI] (normalised) | minutes per run |"
-            + (f" final return > {args.success_above:g} |" if args.success_above is not None else ""),
+            + (
+                f" final return > {args.success_above:g} (seeds) [95% Wilson CI] |"
+                if args.success_above is not None
+                else ""
+            ),
         ]
         lines += ["|---|---|---|---:|---:|---:|" + ("---:|" if args.success_above is not None else "")]
         for label, runs in complete.items():
@@ -131,8 +165,10 @@ def main() -> None:
             )
             success = ""
             if args.success_above is not None:
-                entry["arms"][label]["successes"] = int((finals > args.success_above).sum())
-                success = f" {entry['arms'][label]['successes']} of {len(seeds)} |"
+                count = int((finals > args.success_above).sum())
+                low, high = wilson_interval(count, len(seeds))
+                entry["arms"][label].update(successes=count, success_rate_ci=[low, high])
+                success = f" {count} of {len(seeds)} [{low:.2f}, {high:.2f}] |"
             minute_text = f"{min(minutes):.1f}-{max(minutes):.1f}" if minutes else "-"
             lines.append(
                 f"| {label} | {', '.join(map(str, seeds))} | {', '.join(f'{v:.0f}' for v in finals)} | {finals.mean():.1f} "
@@ -141,22 +177,30 @@ def main() -> None:
             steps = runs[seeds[0]]["steps"]
             steps = steps[steps <= args.at]
             curves = np.array([[score_at(runs[s], t) for t in steps] for s in seeds])
-            boot = np.random.default_rng(0).choice(len(seeds), size=(1000, len(seeds)))
-            means = curves[boot].mean(axis=1)
             ax = axes[0, env_index]
             ax.plot(steps, curves.mean(axis=0), label=f"{label} ({len(seeds)} seeds)")
-            ax.fill_between(steps, *np.percentile(means, [2.5, 97.5], axis=0), alpha=0.2)
+            ax.fill_between(steps, *bootstrap_band(curves), alpha=0.2)
+            if args.success_above is not None:
+                rates = np.array([[success_rate_at(runs[s], t, args.success_above) for t in steps] for s in seeds])
+                entry["arms"][label]["episode_success_rate"] = dict(steps=steps.tolist(), mean=rates.mean(0).tolist())
+                ax = axes[1, env_index]
+                ax.plot(steps, rates.mean(axis=0), label=f"{label} ({len(seeds)} seeds)")
+                ax.fill_between(steps, *bootstrap_band(rates), alpha=0.2)
+        goal_header = " seeds past the goal A / B | Fisher exact p |" if args.success_above is not None else ""
         if args.pairs:
             lines += [
                 "",
-                "| pair (A vs B) | common seeds | IQM(A) - IQM(B) [95% CI] (normalised) | P(A > B) [95% CI] |",
+                "| pair (A vs B) | common seeds | IQM(A) - IQM(B) [95% CI] (normalised) | P(A > B) [95% CI] |"
+                + goal_header,
             ]
-            lines += ["|---|---|---:|---:|"]
+            lines += ["|---|---|---:|---:|" + ("---:|---:|" if goal_header else "")]
         for pair in args.pairs:
             a, b = pair.split(":")
             common = sorted(set(complete.get(a, {})) & set(complete.get(b, {})))
             if len(common) < 2:
-                lines.append(f"| {a} vs {b} | {len(common)} | not enough common seeds | |")
+                lines.append(
+                    f"| {a} vs {b} | {len(common)} | not enough common seeds | |" + (" | |" if goal_header else "")
+                )
                 continue
             xa = normalise(env_id, np.array([score_at(complete[a][s], args.at) for s in common]))[:, None]
             xb = normalise(env_id, np.array([score_at(complete[b][s], args.at) for s in common]))[:, None]
@@ -176,10 +220,19 @@ def main() -> None:
                 probability_ci=[float(c) for c in np.ravel(prob_ci[pair])],
             )
             d, p = entry["pairs"][pair], entry["pairs"][pair]
+            goals = ""
+            if args.success_above is not None:
+                from scipy.stats import fisher_exact
+
+                na = int((np.array([score_at(complete[a][s], args.at) for s in common]) > args.success_above).sum())
+                nb = int((np.array([score_at(complete[b][s], args.at) for s in common]) > args.success_above).sum())
+                p_value = float(fisher_exact([[na, len(common) - na], [nb, len(common) - nb]])[1])
+                d.update(successes=[na, nb], fisher_p=p_value)
+                goals = f" {na} / {nb} | {p_value:.3g} |"
             lines.append(
                 f"| **{a}** vs {b} | {len(common)} | {d['iqm_difference']:+.3f} [{d['iqm_difference_ci'][0]:+.3f}, "
                 f"{d['iqm_difference_ci'][1]:+.3f}] | {p['probability_of_improvement']:.2f} "
-                f"[{p['probability_ci'][0]:.2f}, {p['probability_ci'][1]:.2f}] |"
+                f"[{p['probability_ci'][0]:.2f}, {p['probability_ci'][1]:.2f}] |{goals}"
             )
         lines.append("")
         result["envs"][env_id] = entry
@@ -188,6 +241,11 @@ def main() -> None:
         ax.set_xlabel("agent steps")
         ax.set_ylabel("evaluation return (mean over seeds, 95% band)")
         ax.legend(fontsize=8)
+        if args.success_above is not None:
+            ax = axes[1, env_index]
+            ax.set_xlabel("agent steps")
+            ax.set_ylabel(f"evaluation episodes with return > {args.success_above:g}\n(mean over seeds, 95% band)")
+            ax.set_ylim(-0.02, 1.02)
     fig.tight_layout()
     fig.savefig(args.out / "curves.png", dpi=120)
     lines += ["![curves](curves.png)", ""]

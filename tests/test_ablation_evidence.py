@@ -15,11 +15,13 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "ablation_evidence
 ENV = "MountainCar3D-v0"
 
 
-def write_run(folder: Path, seed: int, finals: float, minutes: float, resumed: bool = False) -> None:
+def write_run(
+    folder: Path, seed: int, finals: float, minutes: float, resumed: bool = False, episodes: list[float] | None = None
+) -> None:
     run = folder / f"{ENV}_{seed + 1}"
     run.mkdir(parents=True)
     steps = np.array([2000, 4000])
-    results = np.array([[-5.0] * 3, [finals] * 3])
+    results = np.array([[-5.0] * 3, episodes or [finals] * 3])
     np.savez(run / "evaluations.npz", timesteps=steps, results=results, ep_lengths=np.ones_like(results))
     (run / "0.monitor.csv").write_text(
         f'#{{"t_start": 0, "env_id": "{ENV}"}}\nr,l,t\n1.0,10,1.0\n2.0,10,{minutes * 60}\n'
@@ -48,3 +50,33 @@ def test_pairs_use_common_seeds_and_count_goals(tmp_path):
     # 2 of 3 common seeds: dhpg far ahead, 1 of 3: 92 against 95
     assert np.isclose(pair["probability_of_improvement"], 6 / 9)
     assert "3 of 3" in (out / "evidence.md").read_text() and (out / "curves.png").is_file()
+
+
+def test_goal_rates_and_fisher_test(tmp_path):
+    """Seeds past the goal with Wilson intervals, Fisher's exact test on a pair, the episode goal rate curve."""
+    from scipy.stats import binomtest, fisher_exact
+
+    stochastic, deterministic = tmp_path / "stochastic", tmp_path / "deterministic"
+    for seed in range(6):
+        # seed 0: 2 of 3 episodes at the goal, mean 60 > 0; seed 5: 1 of 3, mean -0.33 (not counted)
+        episodes = {0: [90.0, 91.0, -1.0], 5: [1.0, -1.0, -1.0]}.get(seed, [95.0] * 3)
+        write_run(stochastic, seed, finals=0.0, minutes=6.0, episodes=episodes)
+        write_run(deterministic, seed, finals=-2.0, minutes=3.0)
+    out = tmp_path / "out"
+    command = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "4000", "--success-above", "0", "--reps", "200"]
+    command += ["--runs", f"stochastic={stochastic}", f"deterministic={deterministic}"]
+    command += ["--pairs", "stochastic:deterministic", "--out", str(out)]
+    subprocess.run(command, check=True, capture_output=True)
+    entry = json.loads((out / "evidence.json").read_text())["envs"][ENV]
+    arm = entry["arms"]["stochastic"]
+    assert arm["successes"] == 5
+    interval = binomtest(5, 6).proportion_ci(method="wilson")
+    assert np.allclose(arm["success_rate_ci"], [interval.low, interval.high])
+    # per-episode goal rate: nobody at 2000 steps; at 4000, (2/3 + 4 * 1 + 1/3) / 6
+    assert np.allclose(arm["episode_success_rate"]["mean"], [0.0, 5 / 6])
+    assert entry["arms"]["deterministic"]["successes"] == 0
+    assert entry["arms"]["deterministic"]["episode_success_rate"]["mean"] == [0.0, 0.0]
+    pair = entry["pairs"]["stochastic:deterministic"]
+    assert pair["successes"] == [5, 0]
+    assert np.isclose(pair["fisher_p"], fisher_exact([[5, 1], [0, 6]])[1]) and pair["fisher_p"] < 0.05
+    assert "| 5 / 0 |" in (out / "evidence.md").read_text()
