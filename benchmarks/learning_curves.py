@@ -58,7 +58,8 @@ def algo_spec(
     HomomorphicSAC names are ``hpg_sac`` followed by ``_``-separated tokens: ``sep`` (``abstract_policy="separate"``)
     or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
     the authors' detached abstract critic; ``grad`` sets ``False``), ``spread`` (``action_spread_coef=1``),
-    ``abstract`` (``lift_to="abstract"``), ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``.
+    ``abstract`` (``lift_to="abstract"``), ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``, ``sb3sched``
+    (actor, temperature and targets at every gradient step, as SB3's SAC does with ``gradient_steps=1``).
     HomomorphicTD3: ``hpg_td3`` with ``det``, ``grad`` or ``spread``. Both: ``ablation`` (``abstract_side=False``,
     the exact ablation: the same configuration with the abstract side off). An option no token names keeps the package
     default (``config.yml`` of each run records every value).
@@ -119,6 +120,8 @@ def algo_spec(
                 params["abstract_ent_coef"] = "auto_0.01"
             elif token == "alphalr01":  # the temperature at HomomorphicSAC's default learning rate (authors': 0.1)
                 params["ent_coef_learning_rate"] = 0.1
+            elif token == "sb3sched":  # SB3 SAC's schedule here: actor, temperature and targets every gradient step
+                params.update(policy_delay=1, target_update_interval=1)
             elif token == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
                 policy_kwargs["abstract_action_dim"] = 1
             elif token == "true":  # "DHPG + true (f, g)"

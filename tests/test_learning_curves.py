@@ -24,6 +24,7 @@ NAMES = [
     "hpg_td3",
     "hpg_sac_sep_w1_grad_ablation",
     "hpg_td3_grad_ablation",
+    "hpg_sac_sep_w1_grad_ablation_sb3sched",
     "td3",
     "sac",
 ]
@@ -62,6 +63,11 @@ def test_every_configuration_is_a_valid_suite_grid(env_id, tmp_path):
         assert ablation[0] == configuration[0] and ablation[2] == configuration[2]
         assert ablation[1] == {**configuration[1], "abstract_side": False}
     assert params["hpg_td3_grad_ablation"]["abstract_side"] == "False" and "abstract_side" not in params["hpg_td3"]
+    # SB3 SAC's schedule: actor, temperature and targets at every gradient step (the paper's: every 2nd)
+    schedule = params["hpg_sac_sep_w1_grad_ablation_sb3sched"]
+    assert schedule["policy_delay"] == "1" and schedule["target_update_interval"] == "1"
+    assert params["hpg_sac_sep_w1_grad_ablation"]["policy_delay"] == "2"
+    assert params["hpg_sac_sep_w1_grad_ablation"]["target_update_interval"] == "2"
     assert params["hpg_td3"]["exploration_noise_steps"] == "10000"
     assert params["td3"]["noise_std_schedule_steps"] == "10000" and "noise_type" not in params["hpg_td3"]
     assert params["sac"]["noise_type"] == "'ornstein-uhlenbeck'" and params["sac"]["noise_std"] == "0.75"
