@@ -42,6 +42,27 @@ SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, ta
 HIDDEN = [256, 256]
 # Names used by earlier result files (their runs predate the abstract critic's gradient into f and g: add "_det"
 # to rerun them as they were).
+#: ``--table states``: each family at the package's state defaults instead of :data:`SHARED` (issue 22, item 2):
+#: HomomorphicSAC / SAC at SB3 SAC's settings (K = 10 lifting samples), HomomorphicTD3 / TD3 at SB3 TD3's (constant
+#: exploration SD 0.1, written as the zoo's linear-normal noise from 0.1 to 0.1). The zoo files carry the paper's table, so every key that differs is set explicitly here.
+STATES_SHARED: dict[str, Any] = dict(batch_size=256, gamma=0.99, tau=0.005, n_steps=1, learning_starts=1000)
+STATES_TABLES: dict[str, dict[str, Any]] = {
+    "sac": dict(
+        learning_rate=3e-4, ent_coef="auto", target_update_interval=1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)"
+    ),
+    "hpg_sac": dict(
+        defaults="states", learning_rate=3e-4, ent_coef="auto", ent_coef_learning_rate=None, target_update_interval=1,
+        policy_delay=1, lifting_samples=10, abstract_policy="separate", lifting_coef=1.0,
+    ),
+    "td3": dict(
+        learning_rate=1e-3, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5,
+        noise_type="linear-normal", noise_std=0.1, noise_std_final=0.1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)",
+    ),
+    "hpg_td3": dict(
+        defaults="states", learning_rate=1e-3, policy_delay=2, target_update_interval=2, target_policy_noise=0.2,
+        target_noise_clip=0.5, exploration_noise_initial=0.1, exploration_noise_final=0.1,
+    ),
+}  # fmt: skip
 LEGACY_NAMES = {
     "hpg_sac_own_alpha": "hpg_sac_ownalpha",
     "hpg_sac_alpha_lr01": "hpg_sac_alphalr01",
@@ -50,10 +71,16 @@ LEGACY_NAMES = {
 
 
 def algo_spec(
-    name: str, steps: int, hidden: list[int] | None = None, true_homomorphism: dict | None = None
+    name: str,
+    steps: int,
+    hidden: list[int] | None = None,
+    true_homomorphism: dict | None = None,
+    table: str = "shared",
 ) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """
-    (zoo algorithm, hyper-parameters, policy kwargs) of a named configuration, on top of :data:`SHARED`.
+    (zoo algorithm, hyper-parameters, policy kwargs) of a named configuration, on top of :data:`SHARED`
+    (``table="shared"``) or of each family's state defaults, :data:`STATES_TABLES` (``table="states"``: the
+    package's ``defaults="states"`` and SB3's own settings; the tokens still apply on top, e.g. ``push``).
 
     HomomorphicSAC names are ``hpg_sac`` followed by ``_``-separated tokens: ``sep`` (``abstract_policy="separate"``)
     or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
@@ -66,6 +93,20 @@ def algo_spec(
 
     :raises ValueError: an unknown name or token
     """
+    algo, params, policy_kwargs = _algo_spec(name, steps, hidden, true_homomorphism)
+    if table == "states":
+        # the state table replaces the schedule and noise keys of the shared configuration; tokens stay on top
+        base = _algo_spec(algo, steps, hidden, true_homomorphism)[1]
+        tokens = {key: value for key, value in params.items() if base.get(key, object()) != value}
+        params = {**STATES_TABLES[algo], **tokens}
+    elif table != "shared":
+        raise ValueError(f"unknown table {table!r}: 'shared' or 'states'")
+    return algo, params, policy_kwargs
+
+
+def _algo_spec(
+    name: str, steps: int, hidden: list[int] | None = None, true_homomorphism: dict | None = None
+) -> tuple[str, dict[str, Any], dict[str, Any]]:
     noise_steps = max(steps // 2, 1)
     name = LEGACY_NAMES.get(name, name)
     tokens = name.split("_")[2:] if name.startswith(("hpg_td3", "hpg_sac")) else []
@@ -146,14 +187,15 @@ def suite_command(args: argparse.Namespace, folder: Path) -> list[str]:
     true_homomorphism = json.loads(args.true_homomorphism) if args.true_homomorphism else None
     algos, algo_params = [], []
     for name in args.algos:
-        algo, params, policy_kwargs = algo_spec(name, args.steps, args.hidden, true_homomorphism)
+        algo, params, policy_kwargs = algo_spec(name, args.steps, args.hidden, true_homomorphism, args.table)
         if args.sac_noise and algo in ("sac", "hpg_sac"):
             kind, sigma = args.sac_noise.split(":")
             params.update(noise_type={"ou": "ornstein-uhlenbeck", "normal": "normal"}[kind], noise_std=float(sigma))
         params["policy_kwargs"] = f"dict({', '.join(f'{k}={v!r}' for k, v in policy_kwargs.items())})"
         algos.append(name if name == algo else f"{name}={algo}")
         algo_params += ["--algo-params", name, *zoo_items(params)]
-    shared = dict(SHARED, train_freq=args.train_freq, buffer_size=max(args.steps, 1000))
+    shared = dict(SHARED if args.table == "shared" else STATES_SHARED)
+    shared.update(train_freq=args.train_freq, buffer_size=max(args.steps, 1000))
     return [
         sys.executable, "-m", "sb3_hpg.zoo", "suite", "--algos", *algos, *algo_params,
         "--envs", args.env, "--seeds", *map(str, args.seeds), "-f", str(folder), "-n", str(args.steps),
@@ -181,6 +223,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
+    )
+    parser.add_argument(
+        "--table",
+        choices=("shared", "states"),
+        default="shared",
+        help="shared: SHARED for every algorithm (the paper's schedule for DHPG); states: each family's state "
+        "defaults (HomomorphicSAC / HomomorphicTD3 defaults='states', SB3's SAC / TD3 settings)",
     )
     parser.add_argument("--dry-run", action="store_true", help="print the suite command, run nothing")
     # flags of the earlier form (RESULTS.md's commands): the suite always resumes and always saves the final models

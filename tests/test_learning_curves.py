@@ -43,7 +43,7 @@ def test_every_configuration_is_a_valid_suite_grid(env_id, tmp_path):
     argv = ["--env", env_id, "--algos", *NAMES, "--seeds", "0", "1", "--steps", "20000", "--hidden", "64", "64"]
     args = argparse.Namespace(
         env=env_id, algos=NAMES, seeds=[0, 1], steps=20000, eval_freq=2500, eval_episodes=5, workers=2,
-        hidden=[64, 64], train_freq=2, save_freq=5000, sac_noise="ou:0.75", true_homomorphism=None,
+        hidden=[64, 64], train_freq=2, save_freq=5000, sac_noise="ou:0.75", true_homomorphism=None, table="shared",
     )  # fmt: skip
     command = lc.suite_command(args, tmp_path)
     grid, train_args = suite_grid(command)
@@ -77,6 +77,38 @@ def test_every_configuration_is_a_valid_suite_grid(env_id, tmp_path):
         dict(lc.SHARED, train_freq=2, buffer_size=20000)
     )
     assert lc.main([*argv, "--dry-run"]) == 0
+
+
+STATE_NAMES = ["hpg_sac_sep_w1_grad", "hpg_sac_sep_w1_grad_ablation", "hpg_sac_push_grad", "sac", "hpg_td3_grad",
+               "hpg_td3_grad_ablation", "td3"]  # fmt: skip
+
+
+def test_state_table_is_each_familys_state_defaults(tmp_path):
+    """``--table states``: the package's ``defaults="states"`` with every key the zoo file sets to the paper's table
+    overridden, SB3's settings for SAC / TD3, and the tokens on top; a valid suite grid."""
+    args = argparse.Namespace(
+        env="DMC-cartpole-swingup-v0", algos=STATE_NAMES, seeds=[0], steps=20000, eval_freq=2000, eval_episodes=10,
+        workers=2, hidden=None, train_freq=2, save_freq=5000, sac_noise=None, true_homomorphism=None, table="states",
+    )  # fmt: skip
+    grid, train_args = suite_grid(lc.suite_command(args, tmp_path))
+    params = {spec.folder_name: dict(item.partition(":")[::2] for item in spec.params) for spec in grid}
+    assert train_args[train_args.index("-params") :][1:] == lc.zoo_items(
+        dict(lc.STATES_SHARED, train_freq=2, buffer_size=20000)
+    )
+    default, ablation, push = (params[name] for name in STATE_NAMES[:3])
+    assert default["defaults"] == "'states'" and default["lifting_samples"] == "10"
+    assert default["policy_delay"] == "1" and default["target_update_interval"] == "1"
+    assert default["ent_coef"] == "'auto'" and default["ent_coef_learning_rate"] == "None"
+    assert ablation == {**default, "abstract_side": "False"}
+    assert push["abstract_policy"] == "'pushforward'" and default["abstract_policy"] == "'separate'"
+    assert params["sac"]["replay_buffer_kwargs"] == repr("dict(n_steps=1, gamma=0.99)")
+    assert params["td3"]["noise_std"] == params["td3"]["noise_std_final"] == "0.1"  # constant N(0, 0.1)
+    hpg_td3 = params["hpg_td3_grad"]
+    assert hpg_td3["defaults"] == "'states'" and hpg_td3["learning_rate"] == "0.001"
+    assert hpg_td3["exploration_noise_initial"] == hpg_td3["exploration_noise_final"] == "0.1"
+    assert params["hpg_td3_grad_ablation"] == {**hpg_td3, "abstract_side": "False"}
+    with pytest.raises(ValueError, match="table"):
+        lc.algo_spec("sac", 1000, table="paper")
 
 
 def test_unknown_names_are_refused():
