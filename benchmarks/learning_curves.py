@@ -95,6 +95,8 @@ def algo_spec(
     """
     algo, params, policy_kwargs = _algo_spec(name, steps, hidden, true_homomorphism)
     if table == "states":
+        if hidden is None:  # the package's networks: f and g with one hidden layer of 256 (HomomorphicPolicy)
+            policy_kwargs.pop("homomorphism_net_arch", None)
         # the state table replaces the schedule and noise keys of the shared configuration; tokens stay on top
         base = _algo_spec(algo, steps, hidden, true_homomorphism)[1]
         tokens = {key: value for key, value in params.items() if base.get(key, object()) != value}

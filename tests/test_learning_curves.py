@@ -107,6 +107,8 @@ def test_state_table_is_each_familys_state_defaults(tmp_path):
     assert hpg_td3["defaults"] == "'states'" and hpg_td3["learning_rate"] == "0.001"
     assert hpg_td3["exploration_noise_initial"] == hpg_td3["exploration_noise_final"] == "0.1"
     assert params["hpg_td3_grad_ablation"] == {**hpg_td3, "abstract_side": "False"}
+    # the package's networks where --hidden is not given (f and g: one hidden layer of 256)
+    assert all("homomorphism_net_arch" not in p["policy_kwargs"] for p in params.values())
     with pytest.raises(ValueError, match="table"):
         lc.algo_spec("sac", 1000, table="paper")
 
