@@ -5,10 +5,13 @@ configurations of the algorithms, run by ``sb3-hpg suite`` and reported by ``sb3
     python benchmarks/learning_curves.py --env DMC-cartpole-swingup-v0 --algos hpg_td3 td3 --seeds 0 1 2 --steps 30000
     python benchmarks/learning_curves.py --env MountainCar3D-v0 --algos hpg_sac_sep_w1 hpg_sac_push_grad sac \\
         --seeds 0 1 2 3 4 --steps 20000 --hidden 64 64 --train-freq 2 --sac-noise ou:0.75 --name final_mountain_car_3d
+    python benchmarks/learning_curves.py --table states --env DMC-cartpole-swingup-v0 --train-freq 2 --steps 20000 \
+        --algos hpg_sac_sep_w1_grad hpg_sac_sep_w1_grad_ablation sac --seeds 200 201 --name dmc_states_evidence
 
 This script only translates configuration names into a suite grid (``--algos LABEL=ALGO`` with ``--algo-params``)
 on top of shared settings for short CPU budgets (``SHARED``: every algorithm the same learning rate, batch, warm-up,
-n-step return, network sizes), then runs
+n-step return, network sizes; or, with ``--table states``, each family at the package's state defaults and SB3's
+algorithms at their own settings, ``STATES_TABLES``), then runs
 
 - ``sb3-hpg suite`` in ``benchmarks/runs/<name>/`` (rl-zoo3's layout; runs two at a time with one torch thread
   each; started again it skips finished runs and resumes interrupted ones from their checkpoints; each run's
