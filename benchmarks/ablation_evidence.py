@@ -10,7 +10,9 @@ are left out of the minutes, as the monitor's clock restarts); and it plots the 
 evaluation curves with 95% bootstrap bands. With ``--success-above X`` it also counts the seeds whose final return
 exceeds X (95% Wilson interval), compares the counts of each pair (Fisher's exact test) and plots the fraction of
 evaluation episodes past X (3D Mountain Car, X = 0: the goal reached; the paper's 3D Mountain Car figure read as a
-rate). Example (cartpole swingup, states, seeds 10-14)::
+rate). With ``--scalars TAG ...`` it reports training-log scalars at the end of each run (what the abstract side did:
+``train/lifting_loss``, ``train/value_equivalence_error``, ``train/ent_coef``, ...). Example (cartpole swingup,
+states, seeds 10-14)::
 
     python benchmarks/ablation_evidence.py --envs DMC-cartpole-swingup-v0 --at 20000 \\
         --runs hpg_sac=/work/runs/cartpole_hsac/hpg_sac hpg_sac_ablation=/work/runs/cartpole_ablation/hpg_sac_ablation \\
@@ -51,9 +53,33 @@ def load_arm(folder: Path, env_id: str) -> dict[int, dict]:
                 minutes = float(rows[-1][2]) / 60
         finished = (path.parent / "suite_done.json").is_file()
         runs[int(run_id) - 1] = dict(
-            steps=steps, returns=episodes.mean(axis=1), episodes=episodes, minutes=minutes, finished=finished
+            steps=steps,
+            returns=episodes.mean(axis=1),
+            episodes=episodes,
+            minutes=minutes,
+            finished=finished,
+            folder=path.parent,
         )
     return runs
+
+
+def final_scalars(run_dir: Path, tags: list[str], last: int = 5) -> dict[str, float]:
+    """
+    Training-log scalars at the end of a run: the mean of the ``last`` values logged for each tag in the run's
+    tensorboard event files (every attempt of a resumed run merged by step, the later attempt winning). Tags the
+    run never logged are left out.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    points: dict[str, dict[int, float]] = {tag: {} for tag in tags}
+    for event in sorted(run_dir.rglob("events.out.tfevents.*"), key=lambda path: path.stat().st_mtime):
+        accumulator = EventAccumulator(str(event), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        available = set(accumulator.Tags()["scalars"])
+        for tag in tags:
+            if tag in available:
+                points[tag].update({e.step: e.value for e in accumulator.Scalars(tag)})
+    return {tag: float(np.mean([v[s] for s in sorted(v)[-last:]])) for tag, v in points.items() if v}
 
 
 def eval_index(run: dict, at: int) -> int:
@@ -105,6 +131,13 @@ def main() -> None:
         type=float,
         default=None,
         help="also count the seeds whose final return exceeds this (3D Mountain Car: 0, the goal reached)",
+    )
+    parser.add_argument(
+        "--scalars",
+        nargs="+",
+        default=[],
+        help="training-log tags (e.g. train/lifting_loss) to report at the end of each run: mean of the last 5 "
+        "logged values, then mean [min, max] over an arm's seeds",
     )
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
@@ -186,6 +219,31 @@ def main() -> None:
                 ax = axes[1, env_index]
                 ax.plot(steps, rates.mean(axis=0), label=f"{label} ({len(seeds)} seeds)")
                 ax.fill_between(steps, *bootstrap_band(rates), alpha=0.2)
+        if args.scalars:
+            lines += [
+                "",
+                "Training logs at the end of each run (mean of the last 5 logged values; mean [min, max] over the seeds):",
+                "",
+                "| arm | " + " | ".join(args.scalars) + " |",
+                "|---|" + "---:|" * len(args.scalars),
+            ]
+            for label, runs in complete.items():
+                if not runs:
+                    continue
+                values = [final_scalars(runs[s]["folder"], args.scalars) for s in sorted(runs)]
+                summary = {}
+                for tag in args.scalars:
+                    found = [v[tag] for v in values if tag in v]
+                    if found:
+                        summary[tag] = dict(mean=float(np.mean(found)), min=min(found), max=max(found), runs=len(found))
+                entry["arms"][label]["final_scalars"] = summary
+                cells = [
+                    f"{summary[t]['mean']:.3g} [{summary[t]['min']:.3g}, {summary[t]['max']:.3g}]"
+                    if t in summary
+                    else "-"
+                    for t in args.scalars
+                ]
+                lines.append(f"| {label} | " + " | ".join(cells) + " |")
         goal_header = " seeds past the goal A / B | Fisher exact p |" if args.success_above is not None else ""
         if args.pairs:
             lines += [

@@ -80,3 +80,36 @@ def test_goal_rates_and_fisher_test(tmp_path):
     assert pair["successes"] == [5, 0]
     assert np.isclose(pair["fisher_p"], fisher_exact([[5, 1], [0, 6]])[1]) and pair["fisher_p"] < 0.05
     assert "| 5 / 0 |" in (out / "evidence.md").read_text()
+
+
+def test_final_training_scalars_merge_attempts(tmp_path):
+    """``--scalars``: the mean of the last 5 logged values per run, a resumed run's attempts merged by step (the
+    later attempt wins), a tag a run never logged left out; mean [min, max] over the seeds in the table."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    dhpg, sac = tmp_path / "dhpg", tmp_path / "sac"
+    for seed in (0, 1):
+        write_run(dhpg, seed, finals=50.0, minutes=1.0)
+        write_run(sac, seed, finals=40.0, minutes=1.0)
+    first = SummaryWriter(str(dhpg / f"{ENV}_1" / "tb" / "HomomorphicSAC_1"))
+    for step in range(10):  # the first attempt stopped at step 9; the second wrote steps 6-11 again
+        first.add_scalar("train/lifting_loss", 100.0, step)
+    first.close()
+    second = SummaryWriter(str(dhpg / f"{ENV}_1" / "tb" / "HomomorphicSAC_2"))
+    for step in range(6, 12):
+        second.add_scalar("train/lifting_loss", float(step), step)
+    second.close()
+    other = SummaryWriter(str(dhpg / f"{ENV}_2" / "tb" / "HomomorphicSAC_1"))
+    for step in range(3):
+        other.add_scalar("train/lifting_loss", 2.0, step)
+    other.close()
+    out = tmp_path / "out"
+    command = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "4000", "--reps", "50", "--out", str(out)]
+    command += ["--runs", f"dhpg={dhpg}", f"sac={sac}", "--scalars", "train/lifting_loss"]
+    subprocess.run(command, check=True, capture_output=True)
+    arms = json.loads((out / "evidence.json").read_text())["envs"][ENV]["arms"]
+    lifting = arms["dhpg"]["final_scalars"]["train/lifting_loss"]
+    assert np.isclose(lifting["max"], np.mean([7, 8, 9, 10, 11])) and np.isclose(lifting["min"], 2.0)
+    assert lifting["runs"] == 2 and np.isclose(lifting["mean"], (9.0 + 2.0) / 2)
+    assert arms["sac"]["final_scalars"] == {}
+    assert "| sac | - |" in (out / "evidence.md").read_text()
