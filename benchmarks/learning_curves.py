@@ -34,6 +34,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_hpg.sac.algo import DEFAULT_TABLES as SAC_TABLES
+from sb3_hpg.td3.algo import DEFAULT_TABLES as TD3_TABLES
+
 BENCHMARKS = Path(__file__).resolve().parent
 REPO = BENCHMARKS.parent
 RUNS = BENCHMARKS / "runs"
@@ -43,29 +46,31 @@ RESULTS = BENCHMARKS / "results"
 # comparison differs only by the algorithm. They override the zoo files' (the paper's 1M-frame settings).
 SHARED: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, gamma=0.99, tau=0.01, n_steps=3, learning_starts=1000)
 HIDDEN = [256, 256]
-# Names used by earlier result files (their runs predate the abstract critic's gradient into f and g: add "_det"
-# to rerun them as they were).
 #: ``--table states``: each family at the package's state defaults instead of :data:`SHARED` (issue 22, item 2):
-#: HomomorphicSAC / SAC at SB3 SAC's settings (K = 10 lifting samples), HomomorphicTD3 / TD3 at SB3 TD3's (constant
-#: exploration SD 0.1, written as the zoo's linear-normal noise from 0.1 to 0.1). The zoo files carry the paper's table, so every key that differs is set explicitly here.
+#: HomomorphicSAC / HomomorphicTD3 at their classes' ``DEFAULT_TABLES["states"]`` (SB3 SAC's / TD3's settings, K = 10
+#: lifting samples), SB3's SAC / TD3 at their own settings (TD3: constant exploration SD 0.1, written as the zoo's
+#: linear-normal noise from 0.1 to 0.1). The zoo files carry the paper's table, so every key that differs is set.
 STATES_SHARED: dict[str, Any] = dict(batch_size=256, gamma=0.99, tau=0.005, n_steps=1, learning_starts=1000)
+_SHARED_KEYS = ("tau", "n_steps")  # in STATES_SHARED, the same for every family
 STATES_TABLES: dict[str, dict[str, Any]] = {
     "sac": dict(
         learning_rate=3e-4, ent_coef="auto", target_update_interval=1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)"
     ),
     "hpg_sac": dict(
-        defaults="states", learning_rate=3e-4, ent_coef="auto", ent_coef_learning_rate=None, target_update_interval=1,
-        policy_delay=1, lifting_samples=10, abstract_policy="separate", lifting_coef=1.0,
+        defaults="states", **{k: v for k, v in SAC_TABLES["states"].items() if k not in _SHARED_KEYS},
+        abstract_policy="separate", lifting_coef=1.0,
     ),
     "td3": dict(
         learning_rate=1e-3, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5,
         noise_type="linear-normal", noise_std=0.1, noise_std_final=0.1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)",
     ),
     "hpg_td3": dict(
-        defaults="states", learning_rate=1e-3, policy_delay=2, target_update_interval=2, target_policy_noise=0.2,
-        target_noise_clip=0.5, exploration_noise_initial=0.1, exploration_noise_final=0.1,
+        defaults="states", policy_delay=2, target_update_interval=2,
+        **{k: v for k, v in TD3_TABLES["states"].items() if k not in _SHARED_KEYS},
     ),
 }  # fmt: skip
+# Names used by earlier result files (their runs predate the abstract critic's gradient into f and g: add "_det"
+# to rerun them as they were).
 LEGACY_NAMES = {
     "hpg_sac_own_alpha": "hpg_sac_ownalpha",
     "hpg_sac_alpha_lr01": "hpg_sac_alphalr01",

@@ -13,7 +13,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import learning_curves as lc
 
+from sb3_hpg.sac.algo import DEFAULT_TABLES as SAC_TABLES
 from sb3_hpg.suite.runner import _check_configs, build_grid, parse_algo_params, parse_algos, parse_args
+from sb3_hpg.td3.algo import DEFAULT_TABLES as TD3_TABLES
 
 NAMES = [
     "hpg_sac_sep_w1",
@@ -109,6 +111,11 @@ def test_state_table_is_each_familys_state_defaults(tmp_path):
     assert params["hpg_td3_grad_ablation"] == {**hpg_td3, "abstract_side": "False"}
     # the package's networks where --hidden is not given (f and g: one hidden layer of 256)
     assert all("homomorphism_net_arch" not in p["policy_kwargs"] for p in params.values())
+    # the values shared by both families are the classes' state tables too
+    for tables in (SAC_TABLES, TD3_TABLES):
+        assert {key: tables["states"][key] for key in ("tau", "n_steps")} == {
+            key: lc.STATES_SHARED[key] for key in ("tau", "n_steps")
+        }
     with pytest.raises(ValueError, match="table"):
         lc.algo_spec("sac", 1000, table="paper")
 
