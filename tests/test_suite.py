@@ -574,6 +574,15 @@ def test_resuming_with_other_settings_is_refused(tmp_path, capsys):
     check_run_folders(grid, tmp_path, ["-n", "300", *TINY_TRAIN])  # another -n: the same run, trained further
     with pytest.raises(SuiteError, match=r"started with other settings: train flags .*learning_starts:10.*now"):
         check_run_folders(grid, tmp_path, [*flags, "-params", "learning_starts:20"])
+    # the same hyper-parameters in another order are the same run; another value of one of them is not
+    params = ["-params", "batch_size:8", "gamma:0.9", "tau:0.01"]
+    (path / IDENTITY_FILE).write_text(json.dumps({**identities[grid[0].name], "train_args": [*TINY_TRAIN, *params]}))
+    check_run_folders(grid, tmp_path, [*flags, "-params", "tau:0.01", "batch_size:8", "gamma:0.9"])
+    with pytest.raises(SuiteError, match=r"started with other settings: train flags .*gamma:0.9.*now"):
+        check_run_folders(grid, tmp_path, [*flags, "-params", "tau:0.01", "batch_size:8", "gamma:0.8"])
+    with pytest.raises(SuiteError, match=r"started with other settings"):
+        check_run_folders(grid, tmp_path, [*flags, "-params", "tau:0.01", "batch_size:8"])
+    (path / IDENTITY_FILE).write_text(json.dumps(identities[grid[0].name]))
     entry = yaml_entry("td3", ENV_ID, [])
     other = {**entry, "entry": {**entry["entry"], "learning_rate": 0.5}}
     recorded = run_identity("td3", "td3", ENV_ID, 0, TINY_TRAIN, other)

@@ -188,11 +188,41 @@ def read_identity(run_dir: Path) -> dict[str, Any] | None:
         return None
 
 
+#: rl-zoo3's flags whose ``KEY:VALUE`` items form a mapping (``StoreDict``): their order does not matter
+MAPPING_FLAGS = ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs")
+
+
+def canonical_args(train_args: Sequence[str]) -> list[str]:
+    """
+    Train flags in a form where equal settings compare equal: the ``KEY:VALUE`` items after a flag of
+    :data:`MAPPING_FLAGS` sorted by key (the last of a repeated key kept, as rl-zoo3 reads them), every other
+    flag in its place.
+    """
+    args = list(train_args)
+    canonical: list[str] = []
+    i = 0
+    while i < len(args):
+        canonical.append(args[i])
+        i += 1
+        if canonical[-1] in MAPPING_FLAGS:
+            items: dict[str, str] = {}
+            while i < len(args) and not args[i].startswith("-") and ":" in args[i]:
+                items[args[i].split(":", 1)[0]] = args[i]
+                i += 1
+            canonical.extend(items[key] for key in sorted(items))
+    return canonical
+
+
 def identity_difference(recorded: dict[str, Any], wanted: dict[str, Any]) -> str | None:
-    """The first difference between two identities as a short phrase, or ``None`` if they are the same."""
+    """
+    The first difference between two identities as a short phrase, or ``None`` if they are the same (train flags
+    compared by :func:`canonical_args`: the same hyper-parameters in another order are the same run).
+    """
     for key in ("algo", "label", "env_id", "seed", "train_args", "config"):
         if key == "config" and (recorded.get(key) or {}).get("entry") == (wanted.get(key) or {}).get("entry"):
             continue  # the same entry read from another path (a moved clone, SB3_HPG_HYPERPARAMS): the same run
+        if key == "train_args" and canonical_args(recorded.get(key) or []) == canonical_args(wanted.get(key) or []):
+            continue
         if recorded.get(key) != wanted.get(key):
             if key == "train_args":
                 return f"train flags {' '.join(recorded.get(key) or []) or '(none)'!r}, now {' '.join(wanted[key]) or '(none)'!r}"
