@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_hpg.suite.report import seeded_random_state
 from sb3_hpg.suite.tasks import normalise
 
 
@@ -127,6 +128,9 @@ def main() -> None:
     parser.add_argument("--at", type=int, required=True, help="agent steps of the final scores")
     parser.add_argument("--reps", type=int, default=5000, help="bootstrap replications")
     parser.add_argument(
+        "--seed", type=int, default=0, help="seed of every bootstrap (the same runs give the same tables)"
+    )
+    parser.add_argument(
         "--success-above",
         type=float,
         default=None,
@@ -185,7 +189,10 @@ def main() -> None:
             finals = np.array([score_at(runs[s], args.at) for s in seeds])
             scores = normalise(env_id, finals)[:, None]
             point, ci = rly.get_interval_estimates(
-                {label: scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=args.reps
+                {label: scores},
+                lambda x: np.array([metrics.aggregate_iqm(x)]),
+                reps=args.reps,
+                random_state=seeded_random_state(args.seed),
             )
             minutes = [runs[s]["minutes"] for s in seeds if runs[s]["minutes"] is not None]
             entry["arms"][label] = dict(
@@ -266,9 +273,13 @@ def main() -> None:
                 {pair: (xa, xb)},
                 lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),
                 reps=args.reps,
+                random_state=seeded_random_state(args.seed),
             )
             prob, prob_ci = rly.get_interval_estimates(
-                {pair: (xa, xb)}, metrics.probability_of_improvement, reps=args.reps
+                {pair: (xa, xb)},
+                metrics.probability_of_improvement,
+                reps=args.reps,
+                random_state=seeded_random_state(args.seed),
             )
             entry["pairs"][pair] = dict(
                 seeds=common,

@@ -50,6 +50,10 @@ def test_pairs_use_common_seeds_and_count_goals(tmp_path):
     # 2 of 3 common seeds: dhpg far ahead, 1 of 3: 92 against 95
     assert np.isclose(pair["probability_of_improvement"], 6 / 9)
     assert "3 of 3" in (out / "evidence.md").read_text() and (out / "curves.png").is_file()
+    # the bootstraps are seeded: the same runs give the same tables, every interval included
+    again = tmp_path / "again"
+    subprocess.run([*command[:-1], str(again)], check=True, capture_output=True)
+    assert (again / "evidence.md").read_text() == (out / "evidence.md").read_text()
 
 
 def test_goal_rates_and_fisher_test(tmp_path):

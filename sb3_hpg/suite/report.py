@@ -202,7 +202,7 @@ def score_table(runs: Sequence[EvalRun], at: int | None = None) -> ScoreTable:
     return ScoreTable(algos, tasks, steps, curve_steps, final, curves, returns, left_out, frames_per_step)
 
 
-def _seeded(seed: int) -> np.random.RandomState:
+def seeded_random_state(seed: int) -> np.random.RandomState:
     """Seed NumPy's global generator (rliable's bootstrap indices) and return a ``random_state`` for arch."""
     # arch >= 6 warns that random_state is deprecated; rliable 1.2 still passes it on
     warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
@@ -238,7 +238,9 @@ def compute_metrics(table: ScoreTable, reps: int = 2000, seed: int = 0) -> dict[
     from rliable import metrics
 
     out: dict[str, Any] = {"steps": table.steps, "tasks": table.tasks, "algos": table.algos}
-    point, ci = rly.get_interval_estimates(table.final, aggregate_func, reps=reps, random_state=_seeded(seed))
+    point, ci = rly.get_interval_estimates(
+        table.final, aggregate_func, reps=reps, random_state=seeded_random_state(seed)
+    )
     out["aggregate"] = {
         algo: {
             name: {"value": float(point[algo][i]), "ci": [float(c) for c in ci[algo][:, i]]}
@@ -249,7 +251,7 @@ def compute_metrics(table: ScoreTable, reps: int = 2000, seed: int = 0) -> dict[
     out["_aggregate_arrays"] = (point, ci)
     high = max(1.0, max(float(s.max()) for s in table.final.values()))
     tau = np.linspace(0.0, high, 81)
-    _seeded(seed)
+    seeded_random_state(seed)
     profiles, profile_cis = rly.create_performance_profile(table.final, tau, reps=reps)
     out["profiles"] = {"tau": tau, "profiles": profiles, "cis": profile_cis}
     variants = [a for a in table.algos if a.startswith("hpg_")]
@@ -258,21 +260,21 @@ def compute_metrics(table: ScoreTable, reps: int = 2000, seed: int = 0) -> dict[
     out["improvement"] = {}
     if pairs:
         prob, prob_ci = rly.get_interval_estimates(
-            pairs, metrics.probability_of_improvement, reps=reps, random_state=_seeded(seed)
+            pairs, metrics.probability_of_improvement, reps=reps, random_state=seeded_random_state(seed)
         )
         out["improvement"] = {
             pair: {"value": float(prob[pair]), "ci": [float(c) for c in np.ravel(prob_ci[pair])]} for pair in pairs
         }
         out["_improvement_arrays"] = (prob, prob_ci)
     iqm, iqm_ci = rly.get_interval_estimates(
-        table.curves, per_step(metrics.aggregate_iqm), reps=reps, random_state=_seeded(seed)
+        table.curves, per_step(metrics.aggregate_iqm), reps=reps, random_state=seeded_random_state(seed)
     )
     out["iqm_curve"] = {"steps": table.curve_steps, "point": iqm, "ci": iqm_ci}
     per_task = {}
     for j, task in enumerate(table.tasks):
         scores = {algo: table.returns[algo][:, j : j + 1, :] for algo in table.algos}
         per_task[task] = rly.get_interval_estimates(
-            scores, per_step(metrics.aggregate_mean), reps=reps, random_state=_seeded(seed)
+            scores, per_step(metrics.aggregate_mean), reps=reps, random_state=seeded_random_state(seed)
         )
     out["task_curves"] = per_task
     return out
