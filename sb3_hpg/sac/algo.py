@@ -379,6 +379,16 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
         """:meth:`_lifting_loss` and the K samples of pi_bar it drew, ``(K, batch, abstract_action_dim)``."""
+        mean_error, std_error, abstract_actions = self._lifting_loss_terms(states, actor_features, abstract_states)
+        return (mean_error + std_error).sum(dim=1).mean(), abstract_actions
+
+    def _lifting_loss_terms(
+        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        The lifting loss's two terms, squared errors of the means and of the SDs, ``(batch, abstract_action_dim)``
+        each, and the K samples of pi_bar they used (see :meth:`_lifting_loss`).
+        """
         n_samples = self.lifting_samples
         mean, log_std = actor_distribution_from_features(self.actor, actor_features)
         actions = sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
@@ -390,7 +400,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         abstract_actions = sample_squashed(abstract_mean, abstract_log_std, n_samples)
         mean_error = (lifted.mean(dim=0) - abstract_actions.mean(dim=0)).pow(2)
         std_error = (lifted.std(dim=0) - abstract_actions.std(dim=0)).pow(2)
-        return (mean_error + std_error).sum(dim=1).mean(), abstract_actions
+        return mean_error, std_error, abstract_actions
 
     def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
         """
