@@ -64,9 +64,11 @@ def collect_states(model: Any, env_id: str, steps: int, seed: int) -> None:
     env = gym.make(env_id)
     model.set_env(env)
     model.set_random_seed(seed)
-    model.learning_starts = 10**12  # never train: this only collects
+    # the policy's own actions from the first step (SB3 samples uniformly before learning_starts), and no update
+    model.learning_starts, model.gradient_steps = 0, 0
     model.tensorboard_log, model.verbose = None, 0  # write nothing into the run folder
-    model.learn(total_timesteps=steps, reset_num_timesteps=True, progress_bar=False)
+    # the step count goes on from the end of training, so noise schedules stand at their end values
+    model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
 
 
 def _cosine(loss: th.Tensor, reference: th.Tensor, parameters: list[th.nn.Parameter]) -> float:

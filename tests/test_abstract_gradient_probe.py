@@ -84,3 +84,18 @@ def test_probe_refuses_an_ablation(tmp_path) -> None:
     folder = run_folder(tmp_path, "ablation", tiny(HomomorphicSAC, abstract_side=False))
     with pytest.raises(SystemExit, match="abstract_side=False"):
         probe.main(["--env", ENV, "--runs", f"ablation={folder.parent}", "--steps", "32", "--out", str(tmp_path / "x")])
+
+
+def test_collecting_states_trains_nothing_and_acts_with_the_policy(tmp_path) -> None:
+    model = tiny(HomomorphicTD3, defaults="states")  # exploration SD 0.1
+    trained_steps, updates = model.num_timesteps, model._n_updates
+    # a policy that always plays +1 in ax: uniform warm-up actions would show up as negative ax
+    with th.no_grad():
+        model.policy.actor.mu[-2].bias[0] = 100.0
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    probe.collect_states(model, ENV, steps=64, seed=0)
+    assert model.num_timesteps == trained_steps + 64 and model._n_updates == updates
+    assert all(th.equal(v, model.policy.state_dict()[k]) for k, v in before.items())
+    size = model.replay_buffer.size()
+    actions = model.replay_buffer.actions[size - 64 : size]
+    assert (actions[..., 0] > 0.5).mean() > 0.9  # the policy's actions (plus its small exploration noise)
