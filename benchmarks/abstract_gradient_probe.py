@@ -17,6 +17,8 @@ saved), and splits the comparison:
 - ``action_cos``: per state, the cosine between grad_a Q(s, a) and grad_a Q_bar(f(s), g(s, a)) at the policy's actions
   (the sign agreement of the two derivatives when the action is 1-d): whether Q_bar through (f, g) orders actions as
   Q does, which value equivalence alone does not say;
+- ``twin_action_cos``: the same cosine between the twin critics Q_1 and Q_2 (the reference: two critics fitted to
+  the same data);
 - ``value_gap``: mean |Q(s, a) - Q_bar(f(s), g(s, a))| at those actions.
 
 A cosine is NaN where a gradient is zero (a policy saturated at the action bounds: tanh passes no gradient); the table
@@ -53,6 +55,7 @@ MEASURES = (
     "cos_mean_part",
     "cos_sd_part",
     "action_cos",
+    "twin_action_cos",
     "value_gap",
 )
 
@@ -82,19 +85,34 @@ def _min_q(critic_values: tuple[th.Tensor, ...]) -> th.Tensor:
     return th.cat(critic_values, dim=1).min(dim=1, keepdim=True)[0]
 
 
-def action_agreement(model: Any, states: th.Tensor, actions: th.Tensor) -> tuple[float, float]:
-    """Mean per-state cosine of grad_a Q(s, a) and grad_a Q_bar(f(s), g(s, a)), and mean |Q - Q_bar|."""
+def _mean_cosine(first: th.Tensor, second: th.Tensor) -> float:
+    """Mean per-row cosine of two (batch, |A|) gradients, over the rows where neither is zero (saturated actions)."""
+    cosine = th.nn.functional.cosine_similarity(first, second, dim=1, eps=1e-12)
+    defined = (first.norm(dim=1) > 0) & (second.norm(dim=1) > 0)
+    return float(cosine[defined].mean()) if defined.any() else float("nan")
+
+
+def action_agreement(model: Any, states: th.Tensor, actions: th.Tensor) -> tuple[float, float, float]:
+    """
+    Mean per-state cosine of grad_a Q(s, a) and grad_a Q_bar(f(s), g(s, a)) (the minima over the twins), the same
+    between the twin critics Q_1 and Q_2 (the reference: how well two critics trained on the same data agree), and
+    mean |Q - Q_bar|.
+    """
     actions = actions.detach().clone().requires_grad_(True)
-    q = _min_q(model.policy.q_values(model.critic, states, actions))
+    twins = model.policy.q_values(model.critic, states, actions)
+    q = _min_q(twins)
     with th.no_grad():
         abstract_states = model.homomorphism.encode_state(states)
     abstract_q = _min_q(model.abstract_critic(abstract_states, model.homomorphism.encode_action(states, actions)))
-    (grad_q,) = th.autograd.grad(q.sum(), actions)
+    (grad_q,) = th.autograd.grad(q.sum(), actions, retain_graph=True)
     (grad_abstract,) = th.autograd.grad(abstract_q.sum(), actions)
-    cosine = th.nn.functional.cosine_similarity(grad_q, grad_abstract, dim=1, eps=1e-12)
-    defined = (grad_q.norm(dim=1) > 0) & (grad_abstract.norm(dim=1) > 0)  # else a saturated action: no direction
-    mean_cosine = float(cosine[defined].mean()) if defined.any() else float("nan")
-    return mean_cosine, float((q - abstract_q).detach().abs().mean())
+    twin_cosine = float("nan")
+    if len(twins) >= 2:
+        (grad_first,) = th.autograd.grad(twins[0].sum(), actions, retain_graph=True)
+        (grad_second,) = th.autograd.grad(twins[1].sum(), actions)
+        twin_cosine = _mean_cosine(grad_first, grad_second)
+    gap = float((q - abstract_q).detach().abs().mean())
+    return _mean_cosine(grad_q, grad_abstract), twin_cosine, gap
 
 
 def sac_separate_parts(model: Any, losses: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
@@ -135,8 +153,9 @@ def probe(model: Any, batch_size: int, batches: int) -> dict[str, float]:
             abstract = losses["hpg_loss"]
         values["cos_logged"].append(_cosine(abstract, losses["actor_loss"], parameters))
         values["cos_q"].append(_cosine(abstract, q_part, parameters))
-        cosine, gap = action_agreement(model, losses["_states"], losses["_actions"])
+        cosine, twin_cosine, gap = action_agreement(model, losses["_states"], losses["_actions"])
         values["action_cos"].append(cosine)
+        values["twin_action_cos"].append(twin_cosine)
         values["value_gap"].append(gap)
     return {key: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for key, v in values.items()}
 

@@ -67,7 +67,7 @@ def test_probe_splits_the_gradient_and_leaves_the_run_folders_alone(tmp_path) ->
     rows = {row["arm"]: row["measures"] for row in result["rows"]}
     assert set(rows) == set(folders)
     for arm, measures in rows.items():
-        for key in ("cos_logged", "cos_q", "action_cos"):
+        for key in ("cos_logged", "cos_q", "action_cos", "twin_action_cos"):
             assert -1.0 <= measures[key] <= 1.0, (arm, key)
         assert measures["value_gap"] >= 0
     assert all(math.isfinite(rows["separate"][key]) for key in ("cos_mean_part", "cos_sd_part", "cos_entropy"))
@@ -93,7 +93,8 @@ def test_collecting_states_trains_nothing_and_acts_with_the_policy(tmp_path) -> 
     with th.no_grad():
         model.policy.actor.mu[-2].bias[0] = 100.0
     before = {k: v.clone() for k, v in model.policy.state_dict().items()}
-    probe.collect_states(model, ENV, steps=64, seed=0)
+    with pytest.warns(UserWarning, match="stored as truncated"):  # the buffer goes on across the new env's reset
+        probe.collect_states(model, ENV, steps=64, seed=0)
     assert model.num_timesteps == trained_steps + 64 and model._n_updates == updates
     assert all(th.equal(v, model.policy.state_dict()[k]) for k, v in before.items())
     size = model.replay_buffer.size()
