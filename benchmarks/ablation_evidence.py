@@ -11,7 +11,8 @@ evaluation curves with 95% bootstrap bands. With ``--success-above X`` it also c
 exceeds X (95% Wilson interval), compares the counts of each pair (Fisher's exact test) and plots the fraction of
 evaluation episodes past X (3D Mountain Car, X = 0: the goal reached; the paper's 3D Mountain Car figure read as a
 rate). With ``--scalars TAG ...`` it reports training-log scalars at the end of each run (what the abstract side did:
-``train/lifting_loss``, ``train/value_equivalence_error``, ``train/ent_coef``, ...). Example (cartpole swingup,
+``train/lifting_loss``, ``train/value_equivalence_error``, ``train/ent_coef``, ...). With ``--window W`` each run
+is scored by the mean of its evaluations in the last W agent steps up to ``--at`` instead of the last one alone. Example (cartpole swingup,
 states, seeds 10-14)::
 
     python benchmarks/ablation_evidence.py --envs DMC-cartpole-swingup-v0 --at 20000 \\
@@ -95,6 +96,17 @@ def score_at(run: dict, at: int) -> float:
     return float(run["returns"][eval_index(run, at)])
 
 
+def final_score(run: dict, at: int, window: int = 0) -> float:
+    """The run's score at ``at`` agent steps: its evaluation there, or with ``window`` > 0 the mean of its
+    evaluations in the last ``window`` steps up to ``at`` (both ends included; a less noisy score where single
+    evaluations swing, e.g. reacher's random targets)."""
+    if window <= 0:
+        return score_at(run, at)
+    index = eval_index(run, at)
+    steps = run["steps"][: index + 1]
+    return float(run["returns"][: index + 1][steps >= at - window].mean())
+
+
 def success_rate_at(run: dict, at: int, above: float) -> float:
     """Fraction of the evaluation episodes at ``at`` steps whose return exceeds ``above``."""
     return float((run["episodes"][eval_index(run, at)] > above).mean())
@@ -143,16 +155,26 @@ def main() -> None:
         help="training-log tags (e.g. train/lifting_loss) to report at the end of each run: mean of the last 5 "
         "logged values, then mean [min, max] over an arm's seeds",
     )
+    parser.add_argument(
+        "--window",
+        type=int,
+        default=0,
+        help="score each run by the mean of its evaluations in the last WINDOW agent steps up to --at (default 0: "
+        "the evaluation at --at alone); the goal counts of --success-above stay on the evaluation at --at",
+    )
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    if args.window < 0 or args.window >= args.at:
+        parser.error(f"--window must be in [0, --at), got {args.window}")
 
     from rliable import library as rly
     from rliable import metrics
 
     arms = dict(item.split("=", 1) for item in args.runs)
     args.out.mkdir(parents=True, exist_ok=True)
-    result: dict = {"at": args.at, "envs": {}, "command_runs": arms}
-    lines = [f"# DHPG against its exact ablation ({args.at} agent steps)", ""]
+    result: dict = {"at": args.at, "window": args.window, "envs": {}, "command_runs": arms}
+    scored = f"mean of the evaluations from {args.at - args.window} to {args.at}" if args.window else "final evaluation"
+    lines = [f"# DHPG against its exact ablation ({args.at} agent steps; score: {scored})", ""]
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,7 +192,8 @@ def main() -> None:
         lines += [
             f"## {env_id}",
             "",
-            "| arm | seeds | final returns by seed | mean | IQM [95% CI] (normalised) | minutes per run |"
+            f"| arm | seeds | {'final returns' if not args.window else 'scores'} by seed | mean | IQM [95% CI] (normalised) "
+            "| minutes per run |"
             + (
                 f" final return > {args.success_above:g} (seeds) [95% Wilson CI] |"
                 if args.success_above is not None
@@ -186,7 +209,7 @@ def main() -> None:
                 )
                 continue
             seeds = sorted(runs)
-            finals = np.array([score_at(runs[s], args.at) for s in seeds])
+            finals = np.array([final_score(runs[s], args.at, args.window) for s in seeds])
             scores = normalise(env_id, finals)[:, None]
             point, ci = rly.get_interval_estimates(
                 {label: scores},
@@ -205,7 +228,7 @@ def main() -> None:
             )
             success = ""
             if args.success_above is not None:
-                count = int((finals > args.success_above).sum())
+                count = int((np.array([score_at(runs[s], args.at) for s in seeds]) > args.success_above).sum())
                 low, high = wilson_interval(count, len(seeds))
                 entry["arms"][label].update(successes=count, success_rate_ci=[low, high])
                 success = f" {count} of {len(seeds)} [{low:.2f}, {high:.2f}] |"
@@ -267,8 +290,9 @@ def main() -> None:
                     f"| {a} vs {b} | {len(common)} | not enough common seeds | |" + (" | |" if goal_header else "")
                 )
                 continue
-            xa = normalise(env_id, np.array([score_at(complete[a][s], args.at) for s in common]))[:, None]
-            xb = normalise(env_id, np.array([score_at(complete[b][s], args.at) for s in common]))[:, None]
+            xa = normalise(env_id, np.array([final_score(complete[a][s], args.at, args.window) for s in common]))
+            xb = normalise(env_id, np.array([final_score(complete[b][s], args.at, args.window) for s in common]))
+            xa, xb = xa[:, None], xb[:, None]
             diff, diff_ci = rly.get_interval_estimates(
                 {pair: (xa, xb)},
                 lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),

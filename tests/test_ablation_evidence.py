@@ -117,3 +117,32 @@ def test_final_training_scalars_merge_attempts(tmp_path):
     assert lifting["runs"] == 2 and np.isclose(lifting["mean"], (9.0 + 2.0) / 2)
     assert arms["sac"]["final_scalars"] == {}
     assert "| sac | - |" in (out / "evidence.md").read_text()
+
+
+def test_window_scores_by_the_mean_of_the_last_evaluations(tmp_path):
+    """--window W: each run's score is the mean of its evaluations in [at - W, at]; the goal count stays on the
+    evaluation at --at; a window that covers the whole run is refused."""
+    dhpg, ablation = tmp_path / "dhpg", tmp_path / "ablation"
+    steps = np.array([2000, 4000, 6000])
+    for folder, history in ((dhpg, [0.0, 10.0, 50.0]), (ablation, [0.0, 90.0, -20.0])):
+        for seed in (0, 1):
+            run = folder / f"{ENV}_{seed + 1}"
+            run.mkdir(parents=True)
+            results = np.repeat(np.array(history)[:, None] + seed, 3, axis=1)
+            np.savez(run / "evaluations.npz", timesteps=steps, results=results, ep_lengths=np.ones_like(results))
+    base = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "6000", "--reps", "200", "--success-above", "0"]
+    base += ["--runs", f"dhpg={dhpg}", f"ablation={ablation}", "--pairs", "dhpg:ablation"]
+    final, windowed = tmp_path / "final", tmp_path / "windowed"
+    subprocess.run([*base, "--out", str(final)], check=True, capture_output=True)
+    subprocess.run([*base, "--window", "2000", "--out", str(windowed)], check=True, capture_output=True)
+    final_entry = json.loads((final / "evidence.json").read_text())["envs"][ENV]
+    entry = json.loads((windowed / "evidence.json").read_text())["envs"][ENV]
+    assert final_entry["arms"]["ablation"]["finals"] == [-20.0, -19.0]
+    assert entry["arms"]["dhpg"]["finals"] == [30.0, 31.0] and entry["arms"]["ablation"]["finals"] == [35.0, 36.0]
+    # the order of the pair flips with the score: the ablation's late evaluation fell
+    assert final_entry["pairs"]["dhpg:ablation"]["probability_of_improvement"] == 1.0
+    assert entry["pairs"]["dhpg:ablation"]["probability_of_improvement"] == 0.0
+    assert entry["arms"]["ablation"]["successes"] == 0  # the evaluation at 6000 steps: -20, -19
+    assert "scores by seed" in (windowed / "evidence.md").read_text()
+    refused = subprocess.run([*base, "--window", "6000", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert refused.returncode != 0 and "--window" in refused.stderr
