@@ -12,8 +12,11 @@ exceeds X (95% Wilson interval), compares the counts of each pair (Fisher's exac
 evaluation episodes past X (3D Mountain Car, X = 0: the goal reached; the paper's 3D Mountain Car figure read as a
 rate). With ``--scalars TAG ...`` it reports training-log scalars at the end of each run (what the abstract side did:
 ``train/lifting_loss``, ``train/value_equivalence_error``, ``train/ent_coef``, ...). With ``--window W`` each run
-is scored by the mean of its evaluations in the last W agent steps up to ``--at`` instead of the last one alone. Example (cartpole swingup,
-states, seeds 10-14)::
+is scored by the mean of its evaluations in the last W agent steps up to ``--at`` instead of the last one alone. With
+``--earlier LABEL=EVIDENCE_JSON[:ARM]`` an arm comes from an earlier ``evidence.json`` of this script, for runs whose
+folders are gone (another machine): its scores by seed, minutes and training-log scalars as recorded there, in the
+tables and pairs but not in the curves; the file's ``--at`` and ``--window`` must be this call's. Example (cartpole
+swingup, states, seeds 10-14)::
 
     python benchmarks/ablation_evidence.py --envs DMC-cartpole-swingup-v0 --at 20000 \\
         --runs hpg_sac=/work/runs/cartpole_hsac/hpg_sac hpg_sac_ablation=/work/runs/cartpole_ablation/hpg_sac_ablation \\
@@ -82,6 +85,33 @@ def final_scalars(run_dir: Path, tags: list[str], last: int = 5) -> dict[str, fl
             if tag in available:
                 points[tag].update({e.step: e.value for e in accumulator.Scalars(tag)})
     return {tag: float(np.mean([v[s] for s in sorted(v)[-last:]])) for tag, v in points.items() if v}
+
+
+def load_earlier(spec: str, env_id: str, at: int, window: int) -> tuple[str, dict[int, dict], dict]:
+    """
+    An arm from an earlier ``evidence.json`` of this script: ``LABEL=PATH[:ARM]`` (``ARM`` defaults to ``LABEL``).
+
+    :return: the label, seed -> a one-evaluation run (the recorded score at ``at``), and the recorded arm entry
+    """
+    label, _, source = spec.partition("=")
+    path, _, arm = source.partition(":")
+    if not label or not path:
+        raise SystemExit(f"--earlier {spec!r}: expected LABEL=EVIDENCE_JSON[:ARM]")
+    recorded = json.loads(Path(path).read_text())
+    if (recorded.get("at"), recorded.get("window", 0)) != (at, window):
+        raise SystemExit(
+            f"--earlier {spec!r}: {path} scored at {recorded.get('at')} steps with window {recorded.get('window', 0)}, "
+            f"this table at {at} with window {window}"
+        )
+    arms = recorded["envs"].get(env_id, {}).get("arms", {})
+    entry = arms.get(arm or label)
+    if entry is None:
+        raise SystemExit(f"--earlier {spec!r}: no arm {arm or label!r} on {env_id} in {path} (it has {sorted(arms)})")
+    runs = {
+        int(seed): dict(steps=np.array([at]), returns=np.array([float(score)]), minutes=None, earlier=True)
+        for seed, score in zip(entry["seeds"], entry["finals"], strict=True)
+    }
+    return label, runs, entry
 
 
 def eval_index(run: dict, at: int) -> int:
@@ -162,10 +192,19 @@ def main() -> None:
         help="score each run by the mean of its evaluations in the last WINDOW agent steps up to --at (default 0: "
         "the evaluation at --at alone); the goal counts of --success-above stay on the evaluation at --at",
     )
+    parser.add_argument(
+        "--earlier",
+        nargs="+",
+        default=[],
+        help="LABEL=EVIDENCE_JSON[:ARM]: an arm from an earlier evidence.json of this script (its run folders gone): "
+        "its scores by seed, minutes and scalars as recorded, in the tables and pairs, not in the curves",
+    )
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     if args.window < 0 or args.window >= args.at:
         parser.error(f"--window must be in [0, --at), got {args.window}")
+    if args.earlier and args.window and args.success_above is not None:
+        parser.error("--earlier with --window and --success-above: the goal counts need the final evaluations")
 
     from rliable import library as rly
     from rliable import metrics
@@ -173,6 +212,8 @@ def main() -> None:
     arms = dict(item.split("=", 1) for item in args.runs)
     args.out.mkdir(parents=True, exist_ok=True)
     result: dict = {"at": args.at, "window": args.window, "envs": {}, "command_runs": arms}
+    if args.earlier:
+        result["command_earlier"] = args.earlier
     scored = f"mean of the evaluations from {args.at - args.window} to {args.at}" if args.window else "final evaluation"
     lines = [f"# DHPG against its exact ablation ({args.at} agent steps; score: {scored})", ""]
     import matplotlib
@@ -184,6 +225,12 @@ def main() -> None:
     fig, axes = plt.subplots(rows, len(args.envs), figsize=(6 * len(args.envs), 4 * rows), squeeze=False)
     for env_index, env_id in enumerate(args.envs):
         data = {label: load_arm(Path(folder), env_id) for label, folder in arms.items()}
+        recorded = {}
+        for spec in args.earlier:
+            label, runs, recorded[label] = load_earlier(spec, env_id, args.at, args.window)
+            if label in data:
+                raise SystemExit(f"--earlier {spec!r}: the label {label!r} is also in --runs")
+            data[label] = runs
         complete = {
             label: {seed: run for seed, run in runs.items() if run["steps"][-1] >= args.at}
             for label, runs in data.items()
@@ -218,6 +265,8 @@ def main() -> None:
                 random_state=seeded_random_state(args.seed),
             )
             minutes = [runs[s]["minutes"] for s in seeds if runs[s]["minutes"] is not None]
+            if label in recorded:
+                minutes = list(recorded[label].get("minutes", []))
             entry["arms"][label] = dict(
                 seeds=seeds,
                 finals=finals.tolist(),
@@ -237,6 +286,9 @@ def main() -> None:
                 f"| {label} | {', '.join(map(str, seeds))} | {', '.join(f'{v:.0f}' for v in finals)} | {finals.mean():.1f} "
                 f"| **{point[label][0]:.3f}** [{ci[label][0][0]:.3f}, {ci[label][1][0]:.3f}] | {minute_text} |{success}"
             )
+            if label in recorded:  # one recorded score per seed: no curve
+                entry["arms"][label]["earlier"] = True
+                continue
             steps = runs[seeds[0]]["steps"]
             steps = steps[steps <= args.at]
             curves = np.array([[score_at(runs[s], t) for t in steps] for s in seeds])
@@ -249,6 +301,9 @@ def main() -> None:
                 ax = axes[1, env_index]
                 ax.plot(steps, rates.mean(axis=0), label=f"{label} ({len(seeds)} seeds)")
                 ax.fill_between(steps, *bootstrap_band(rates), alpha=0.2)
+        if recorded:
+            lines += ["", "Arms from an earlier evidence file (their run folders gone; no curve):", ""]
+            lines += [f"- {spec}" for spec in args.earlier]
         if args.scalars:
             lines += [
                 "",
@@ -260,12 +315,17 @@ def main() -> None:
             for label, runs in complete.items():
                 if not runs:
                     continue
-                values = [final_scalars(runs[s]["folder"], args.scalars) for s in sorted(runs)]
-                summary = {}
-                for tag in args.scalars:
-                    found = [v[tag] for v in values if tag in v]
-                    if found:
-                        summary[tag] = dict(mean=float(np.mean(found)), min=min(found), max=max(found), runs=len(found))
+                if label in recorded:  # as recorded in the earlier file
+                    summary = recorded[label].get("final_scalars", {})
+                else:
+                    values = [final_scalars(runs[s]["folder"], args.scalars) for s in sorted(runs)]
+                    summary = {}
+                    for tag in args.scalars:
+                        found = [v[tag] for v in values if tag in v]
+                        if found:
+                            summary[tag] = dict(
+                                mean=float(np.mean(found)), min=min(found), max=max(found), runs=len(found)
+                            )
                 entry["arms"][label]["final_scalars"] = summary
                 cells = [
                     f"{summary[t]['mean']:.3g} [{summary[t]['min']:.3g}, {summary[t]['max']:.3g}]"

@@ -146,3 +146,100 @@ def test_window_scores_by_the_mean_of_the_last_evaluations(tmp_path):
     assert "scores by seed" in (windowed / "evidence.md").read_text()
     refused = subprocess.run([*base, "--window", "6000", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert refused.returncode != 0 and "--window" in refused.stderr
+
+
+def test_earlier_arm_from_an_evidence_file(tmp_path):
+    """--earlier LABEL=EVIDENCE_JSON[:ARM]: an arm whose run folders are gone, read from the evidence.json that was
+    made from them, gives the same arm row and pair as its folders did; a file scored at other steps is refused."""
+    dhpg, ablation = tmp_path / "dhpg", tmp_path / "ablation"
+    for seed in (0, 1, 2):
+        write_run(dhpg, seed, finals=90.0 + seed, minutes=6.0)
+        write_run(ablation, seed, finals=[80.0, 95.0, 91.0][seed], minutes=3.0)
+    base = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "4000", "--reps", "200", "--success-above", "0"]
+    first, both, later = tmp_path / "first", tmp_path / "both", tmp_path / "later"
+    subprocess.run([*base, "--runs", f"old={ablation}", "--out", str(first)], check=True, capture_output=True)
+    pair = ["--pairs", "dhpg:ablation"]
+    subprocess.run(
+        [*base, "--runs", f"dhpg={dhpg}", f"ablation={ablation}", *pair, "--out", str(both)],
+        check=True,
+        capture_output=True,
+    )
+    earlier = f"ablation={first / 'evidence.json'}:old"
+    subprocess.run(
+        [*base, "--runs", f"dhpg={dhpg}", "--earlier", earlier, *pair, "--out", str(later)],
+        check=True,
+        capture_output=True,
+    )
+    expected = json.loads((both / "evidence.json").read_text())["envs"][ENV]
+    entry = json.loads((later / "evidence.json").read_text())["envs"][ENV]
+    assert entry["pairs"] == expected["pairs"] and np.isclose(
+        entry["pairs"]["dhpg:ablation"]["probability_of_improvement"],
+        4.5 / 9,  # 92 vs 91 a win, 91 vs 91 a tie
+    )
+    recorded = entry["arms"]["ablation"]
+    assert recorded["earlier"] is True and recorded["minutes"] == [3.0, 3.0, 3.0]
+    for key in ("seeds", "finals", "iqm_normalised", "iqm_ci", "successes"):
+        assert recorded[key] == expected["arms"]["ablation"][key]
+    assert "episode_success_rate" not in recorded  # no curve from one recorded score per seed
+    assert earlier in (later / "evidence.md").read_text()
+    refused = subprocess.run(
+        [
+            *base[:4],
+            "--at",
+            "2000",
+            *base[6:],
+            "--runs",
+            f"dhpg={dhpg}",
+            "--earlier",
+            earlier,
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert refused.returncode != 0 and "scored at 4000 steps" in refused.stderr
+    missing = subprocess.run(
+        [*base, "--runs", f"dhpg={dhpg}", "--earlier", f"sac={first / 'evidence.json'}", "--out", str(tmp_path / "y")],
+        capture_output=True,
+        text=True,
+    )
+    assert missing.returncode != 0 and "no arm 'sac'" in missing.stderr
+
+
+def test_kept_run_records_read_as_the_run_folders(tmp_path):
+    """benchmarks/keep_run_records.py keeps the small files of the finished runs (no models or checkpoints) in the
+    same layout, so the evidence tables read from the records equal those read from the run folders."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    from keep_run_records import keep_records
+
+    grid = tmp_path / "grid"
+    for seed in (0, 1):
+        write_run(grid / "dhpg", seed, finals=50.0 + seed, minutes=2.0, resumed=seed == 1)
+        write_run(grid / "ablation", seed, finals=45.0, minutes=1.0)
+        for algo in ("dhpg", "ablation"):
+            run = grid / algo / f"{ENV}_{seed + 1}"
+            (run / "suite_done.json").write_text("{}")
+            (run / f"{ENV}.zip").write_bytes(b"model")
+            (run / "suite_checkpoint").mkdir()
+            (run / ENV).mkdir()
+            (run / ENV / "config.yml").write_text("[]")
+    write_run(grid / "dhpg", 2, finals=99.0, minutes=2.0)  # not finished: no marker
+    records = tmp_path / "records"
+    kept = keep_records(grid, records)
+    assert len(kept) == 4 and not (records / "dhpg" / f"{ENV}_3").exists()
+    run = records / "dhpg" / f"{ENV}_2"
+    assert (run / "evaluations.npz").is_file() and (run / "suite_attempt2.log").is_file()
+    assert (run / ENV / "config.yml").is_file()
+    assert not (run / f"{ENV}.zip").exists() and not (run / "suite_checkpoint").exists()
+    tables = []
+    for root in (grid, records):
+        out = tmp_path / f"out_{root.name}"
+        command = [sys.executable, str(SCRIPT), "--envs", ENV, "--at", "4000", "--reps", "200"]
+        command += ["--runs", f"dhpg={root / 'dhpg'}", f"ablation={root / 'ablation'}", "--pairs", "dhpg:ablation"]
+        subprocess.run([*command, "--out", str(out)], check=True, capture_output=True)
+        entry = json.loads((out / "evidence.json").read_text())["envs"][ENV]
+        entry["arms"]["dhpg"].pop("seeds"), entry["arms"]["dhpg"].pop("finals"), entry["arms"]["dhpg"].pop("mean")
+        tables.append(entry)
+    assert tables[0]["pairs"] == tables[1]["pairs"]
+    assert tables[1]["arms"]["dhpg"]["minutes"] == [2.0]  # the resumed seed stays out of the minutes
