@@ -1,0 +1,43 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - defaults
+    - states
+  - - detach_abstract_critic_inputs
+    - false
+  - - exploration_noise_final
+    - 0.1
+  - - exploration_noise_initial
+    - 0.1
+  - - exploration_noise_steps
+    - 100000
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - learning_rate
+    - 0.001
+  - - learning_starts
+    - 1000
+  - - n_steps
+    - 1
+  - - n_timesteps
+    - 500000
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 2
+  - - policy_kwargs
+    - dict(net_arch=[256, 256], abstract_state_dim=50)
+  - - target_noise_clip
+    - 0.5
+  - - target_policy_noise
+    - 0.2
+  - - target_update_interval
+    - 2
+  - - tau
+    - 0.005
+  - - train_freq
+    - 2

@@ -1,0 +1,43 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - learning_rate
+    - 0.001
+  - - learning_starts
+    - 1000
+  - - n_steps
+    - 1
+  - - n_timesteps
+    - 500000
+  - - noise_std
+    - 0.1
+  - - noise_std_final
+    - 0.1
+  - - noise_std_schedule_steps
+    - 100000
+  - - noise_type
+    - linear-normal
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 2
+  - - policy_kwargs
+    - dict(net_arch=[256, 256])
+  - - replay_buffer_class
+    - NStepFrameStackReplayBuffer
+  - - replay_buffer_kwargs
+    - dict(n_steps=1, gamma=0.99)
+  - - target_noise_clip
+    - 0.5
+  - - target_policy_noise
+    - 0.2
+  - - tau
+    - 0.005
+  - - train_freq
+    - 2
