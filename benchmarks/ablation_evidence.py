@@ -108,7 +108,7 @@ def load_earlier(spec: str, env_id: str, at: int, window: int) -> tuple[str, dic
     if entry is None:
         raise SystemExit(f"--earlier {spec!r}: no arm {arm or label!r} on {env_id} in {path} (it has {sorted(arms)})")
     runs = {
-        int(seed): dict(steps=np.array([at]), returns=np.array([float(score)]), minutes=None, earlier=True)
+        int(seed): dict(steps=np.array([at]), returns=np.array([float(score)]), minutes=None)
         for seed, score in zip(entry["seeds"], entry["finals"], strict=True)
     }
     return label, runs, entry
