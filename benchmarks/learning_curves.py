@@ -94,29 +94,34 @@ def algo_spec(
     or ``push`` (``"pushforward"``), ``w<weight>`` (lifting weight), ``det`` (``detach_abstract_critic_inputs=True``,
     the authors' detached abstract critic; ``grad`` sets ``False``), ``spread`` (``action_spread_coef=1``),
     ``abstract`` (``lift_to="abstract"``), ``hpgonly``, ``ownalpha``, ``alphalr01``, ``collapse``, ``true``, ``sb3sched``
-    (actor, temperature and targets at every gradient step, as SB3's SAC does with ``gradient_steps=1``).
+    (actor, temperature and targets at every gradient step, as SB3's SAC does with ``gradient_steps=1``),
+    ``alpha<value>`` (the learned temperature's initial value, ``ent_coef="auto_<value>"``).
     HomomorphicTD3: ``hpg_td3`` with ``det``, ``grad`` or ``spread``. Both: ``ablation`` (``abstract_side=False``,
     the exact ablation: the same configuration with the abstract side off). An option no token names keeps the package
     default (``config.yml`` of each run records every value).
 
     :raises ValueError: an unknown name or token
     """
-    algo, params, policy_kwargs = _algo_spec(name, steps, hidden, true_homomorphism)
+    token_keys: set[str] = set()
+    algo, params, policy_kwargs = _algo_spec(name, steps, hidden, true_homomorphism, token_keys)
     if table == "states":
         if hidden is None:  # the package's networks: f and g with one hidden layer of 256 (HomomorphicPolicy)
             policy_kwargs.pop("homomorphism_net_arch", None)
         # the state table replaces the schedule and noise keys of the shared configuration; tokens stay on top
-        base = _algo_spec(algo, steps, hidden, true_homomorphism)[1]
-        tokens = {key: value for key, value in params.items() if base.get(key, object()) != value}
-        params = {**STATES_TABLES[algo], **tokens}
+        params = {**STATES_TABLES[algo], **{key: value for key, value in params.items() if key in token_keys}}
     elif table != "shared":
         raise ValueError(f"unknown table {table!r}: 'shared' or 'states'")
     return algo, params, policy_kwargs
 
 
 def _algo_spec(
-    name: str, steps: int, hidden: list[int] | None = None, true_homomorphism: dict | None = None
+    name: str,
+    steps: int,
+    hidden: list[int] | None = None,
+    true_homomorphism: dict | None = None,
+    token_keys: set[str] | None = None,
 ) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """The configuration on top of :data:`SHARED`; the keys the name's tokens set are added to ``token_keys``."""
     noise_steps = max(steps // 2, 1)
     name = LEGACY_NAMES.get(name, name)
     tokens = name.split("_")[2:] if name.startswith(("hpg_td3", "hpg_sac")) else []
@@ -135,16 +140,19 @@ def _algo_spec(
         if name == "td3":  # Gaussian exploration SD linear(1.0 -> 0.1) over half the run, as hpg_td3's
             params.update(noise_type="linear-normal", noise_std=1.0, noise_std_final=0.1)
             return "td3", dict(params, noise_std_schedule_steps=noise_steps), policy_kwargs
+        chosen: dict[str, Any] = {}
         for token in tokens:
             if token in detach:
-                params["detach_abstract_critic_inputs"] = detach[token]
+                chosen["detach_abstract_critic_inputs"] = detach[token]
             elif token == "spread":
-                params["action_spread_coef"] = 1.0
+                chosen["action_spread_coef"] = 1.0
             else:
                 raise ValueError(f"unknown HomomorphicTD3 token {token!r} in {name!r}")
         if ablation:
-            params["abstract_side"] = False
-        return "hpg_td3", dict(params, exploration_noise_steps=noise_steps), policy_kwargs
+            chosen["abstract_side"] = False
+        if token_keys is not None:
+            token_keys.update(chosen)
+        return "hpg_td3", dict(params, **chosen, exploration_noise_steps=noise_steps), policy_kwargs
     if name.startswith("hpg_sac") or name == "sac":
         params = dict(ent_coef="auto_0.01", target_update_interval=2)
         if name == "sac":
@@ -152,27 +160,30 @@ def _algo_spec(
         # The temperature learns at the learning rate, as in SB3's SAC (not the authors' 0.1), so that the acting
         # policies differ only by the DHPG parts; the actors update every 2 critic updates (paper), SB3's SAC every one.
         params.update(policy_delay=2, ent_coef_learning_rate=None)
+        chosen = {}
         for token in tokens:
             if token == "sep":
-                params["abstract_policy"] = "separate"
+                chosen["abstract_policy"] = "separate"
             elif token == "push":
-                params["abstract_policy"] = "pushforward"
+                chosen["abstract_policy"] = "pushforward"
             elif token in detach:
-                params["detach_abstract_critic_inputs"] = detach[token]
+                chosen["detach_abstract_critic_inputs"] = detach[token]
             elif token == "spread":  # the anti-collapse term of g, weight 1
-                params["action_spread_coef"] = 1.0
+                chosen["action_spread_coef"] = 1.0
             elif token.startswith("w") and token[1:].replace(".", "", 1).isdigit():
-                params["lifting_coef"] = float(token[1:])
+                chosen["lifting_coef"] = float(token[1:])
             elif token == "abstract":  # the authors' released form: lifting moves pi_bar only
-                params["lift_to"] = "abstract"
+                chosen["lift_to"] = "abstract"
             elif token in ("hpgonly", "hpg_only"):  # the acting policy learns through the abstract side only
-                params["hpg_update"] = "hpg_only"
+                chosen["hpg_update"] = "hpg_only"
             elif token == "ownalpha":  # the abstract policy has its own learned temperature
-                params["abstract_ent_coef"] = "auto_0.01"
+                chosen["abstract_ent_coef"] = "auto_0.01"
             elif token == "alphalr01":  # the temperature at HomomorphicSAC's default learning rate (authors': 0.1)
-                params["ent_coef_learning_rate"] = 0.1
+                chosen["ent_coef_learning_rate"] = 0.1
             elif token == "sb3sched":  # SB3 SAC's schedule here: actor, temperature and targets every gradient step
-                params.update(policy_delay=1, target_update_interval=1)
+                chosen.update(policy_delay=1, target_update_interval=1)
+            elif token.startswith("alpha") and token[5:].replace(".", "", 1).isdigit():  # initial temperature
+                chosen["ent_coef"] = f"auto_{float(token[5:])}"
             elif token == "collapse":  # 1-d abstract action (3D mountain car "action collapse")
                 policy_kwargs["abstract_action_dim"] = 1
             elif token == "true":  # "DHPG + true (f, g)"
@@ -182,7 +193,10 @@ def _algo_spec(
             else:
                 raise ValueError(f"unknown HomomorphicSAC token {token!r} in {name!r}")
         if ablation:
-            params["abstract_side"] = False
+            chosen["abstract_side"] = False
+        if token_keys is not None:
+            token_keys.update(chosen)
+        params.update(chosen)
         return "hpg_sac", params, policy_kwargs
     raise ValueError(f"unknown algorithm configuration {name!r}")
 

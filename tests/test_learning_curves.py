@@ -120,8 +120,19 @@ def test_state_table_is_each_familys_state_defaults(tmp_path):
         lc.algo_spec("sac", 1000, table="paper")
 
 
+def test_initial_temperature_token_on_either_table():
+    """``alpha<value>``: the learned temperature's initial value, kept on the state table even where it equals the
+    shared table's value (a token is what the name sets, not what differs from a base)."""
+    for table in ("shared", "states"):
+        params = lc.algo_spec("hpg_sac_sep_w1_grad_ablation_alpha0.5", 20000, table=table)[1]
+        plain = lc.algo_spec("hpg_sac_sep_w1_grad_ablation", 20000, table=table)[1]
+        assert params == {**plain, "ent_coef": "auto_0.5"}
+    assert lc.algo_spec("hpg_sac_sep_alpha0.01", 20000, table="states")[1]["ent_coef"] == "auto_0.01"
+    assert lc.algo_spec("hpg_sac_sep", 20000, table="states")[1]["ent_coef"] == "auto"
+
+
 def test_unknown_names_are_refused():
-    for name in ("hpg_sac_sep_w1_bogus", "td3_det", "ppo"):
+    for name in ("hpg_sac_sep_w1_bogus", "td3_det", "ppo", "hpg_sac_alphax", "hpg_td3_alpha0.5"):
         with pytest.raises(ValueError, match="unknown"):
             lc.algo_spec(name, 1000)
     with pytest.raises(ValueError, match="--true-homomorphism"):
