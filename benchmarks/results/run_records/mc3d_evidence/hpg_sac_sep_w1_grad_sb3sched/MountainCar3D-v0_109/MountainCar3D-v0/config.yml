@@ -1,0 +1,49 @@
+!!python/object/apply:collections.OrderedDict
+- - - abstract_policy
+    - separate
+  - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - defaults
+    - paper
+  - - detach_abstract_critic_inputs
+    - false
+  - - ent_coef
+    - auto_0.01
+  - - ent_coef_learning_rate
+    - null
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - learning_rate
+    - 0.0003
+  - - learning_starts
+    - 1000
+  - - lifting_coef
+    - 1.0
+  - - lifting_samples
+    - 100
+  - - n_steps
+    - 3
+  - - n_timesteps
+    - 100000
+  - - noise_std
+    - 0.75
+  - - noise_type
+    - ornstein-uhlenbeck
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 1
+  - - policy_kwargs
+    - dict(net_arch=[64, 64], abstract_state_dim=50, homomorphism_net_arch=[64, 64])
+  - - target_entropy
+    - auto
+  - - target_update_interval
+    - 1
+  - - tau
+    - 0.01
+  - - train_freq
+    - 2
