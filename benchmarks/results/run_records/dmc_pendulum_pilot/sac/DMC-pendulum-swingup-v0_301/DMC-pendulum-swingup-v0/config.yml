@@ -1,0 +1,35 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 256
+  - - buffer_size
+    - 50000
+  - - ent_coef
+    - auto
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - learning_rate
+    - 0.0003
+  - - learning_starts
+    - 1000
+  - - n_steps
+    - 1
+  - - n_timesteps
+    - 500000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=[256, 256])
+  - - replay_buffer_class
+    - NStepFrameStackReplayBuffer
+  - - replay_buffer_kwargs
+    - dict(n_steps=1, gamma=0.99)
+  - - target_entropy
+    - auto
+  - - target_update_interval
+    - 1
+  - - tau
+    - 0.005
+  - - train_freq
+    - 2
