@@ -1,0 +1,47 @@
+!!python/object/apply:collections.OrderedDict
+- - - abstract_policy
+    - separate
+  - - abstract_side
+    - false
+  - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - defaults
+    - states
+  - - detach_abstract_critic_inputs
+    - false
+  - - ent_coef
+    - auto_0.5
+  - - ent_coef_learning_rate
+    - null
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - learning_rate
+    - 0.0003
+  - - learning_starts
+    - 1000
+  - - lifting_coef
+    - 1.0
+  - - lifting_samples
+    - 10
+  - - n_steps
+    - 1
+  - - n_timesteps
+    - 500000
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 1
+  - - policy_kwargs
+    - dict(net_arch=[256, 256], abstract_state_dim=50)
+  - - target_entropy
+    - auto
+  - - target_update_interval
+    - 1
+  - - tau
+    - 0.005
+  - - train_freq
+    - 2
