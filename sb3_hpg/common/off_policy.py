@@ -152,6 +152,41 @@ class EncodedOffPolicyMixin:
     batch_size: int
     logger: Any
 
+    #: the tables of defaults that ``defaults=`` chooses from, ``{"paper": {...}, "states": {...}, ...}``: each maps
+    #: keyword arguments (``policy_kwargs`` too: merged under the user's) to the value used where none is given
+    default_tables: ClassVar[dict[str, dict[str, Any]]] = {}
+    #: the tables ``defaults="auto"`` picks: (for image observations, for other observations)
+    auto_default_tables: ClassVar[tuple[str, str]] = ("paper", "states")
+
+    @classmethod
+    def _default_table(cls, defaults: str, env: Any, verbose: int) -> tuple[Any, dict[str, Any]]:
+        """
+        The env (made if given by id) and the table of defaults ``defaults`` names: ``"auto"`` is the first of
+        ``auto_default_tables`` for image observations and the second otherwise (the first without an env:
+        ``load()``, where the saved values replace every table value).
+        """
+        choices = ("auto", *cls.default_tables)
+        if not isinstance(defaults, str) or defaults not in choices:
+            raise ValueError(f"defaults must be one of {choices}, got {defaults!r}")
+        env = maybe_make_env(env, verbose) if env is not None else None
+        if defaults == "auto":
+            images = env is None or is_image_space(env.observation_space, check_channels=False)
+            defaults = cls.auto_default_tables[0] if images else cls.auto_default_tables[1]
+        return env, cls.default_tables[defaults]
+
+    @staticmethod
+    def _fill_from_table(table: dict[str, Any], kwargs: dict[str, Any]) -> None:
+        """
+        Fill the keyword arguments not given (absent from ``kwargs``) from a table of defaults; a table's
+        ``policy_kwargs`` go under the user's (a key the user gives wins). An algorithm whose signature has a
+        ``None`` default for a table's argument drops the ``None`` values from ``kwargs`` first.
+        """
+        for name, value in table.items():
+            if name == "policy_kwargs":
+                kwargs["policy_kwargs"] = {**value, **(kwargs.get("policy_kwargs") or {})}
+            else:
+                kwargs.setdefault(name, value)
+
     @staticmethod
     def _check_env_spaces(env: Any, verbose: int, algorithm: str) -> Any:
         """
@@ -528,25 +563,6 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
     #: keyword arguments taken through ``**kwargs`` (the fields of :class:`AbstractSideOptions`, set below)
     extra_keyword_arguments: ClassVar[tuple[str, ...]] = ()
 
-    #: the tables of defaults that ``defaults=`` chooses from: ``{"paper": {...}, "states": {...}}``
-    default_tables: ClassVar[dict[str, dict[str, Any]]] = {}
-
-    @classmethod
-    def _default_table(cls, defaults: str, env: Any, verbose: int) -> tuple[Any, dict[str, Any]]:
-        """
-        The env (made if given by id) and the table of defaults ``defaults`` names: ``"auto"`` is ``"paper"`` for
-        image observations and ``"states"`` otherwise (``"paper"`` without an env: ``load()``, where the saved
-        values replace every table value).
-        """
-        choices = ("auto", *cls.default_tables)
-        if defaults not in choices:
-            raise ValueError(f"defaults must be one of {choices}, got {defaults!r}")
-        env = maybe_make_env(env, verbose) if env is not None else None
-        if defaults == "auto":
-            images = env is None or is_image_space(env.observation_space, check_channels=False)
-            defaults = "paper" if images else "states"
-        return env, cls.default_tables[defaults]
-
     def _init_homomorphic(self, options: "AbstractSideOptions", batch_size: int) -> None:
         """Store the options of the abstract side as attributes (called from ``__init__``, before the base class's)."""
         if options.abstract_side and batch_size < 2:
@@ -683,6 +699,14 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
         ]
 
 
+#: the string options of :class:`AbstractSideOptions` and their values
+ABSTRACT_SIDE_CHOICES: dict[str, tuple[str, ...]] = {
+    "abstract_critic_update": ("joint", "after"),
+    "lax_distance": ("paper", "authors"),
+    "model_targets": ("one_step", "n_step"),
+}
+
+
 @dataclasses.dataclass
 class AbstractSideOptions:
     """
@@ -696,7 +720,8 @@ class AbstractSideOptions:
     :param transition_loss_coef: weight of the abstract transition loss
     :param reward_loss_coef: weight of the abstract reward loss
     :param lax_transition_weight: alpha, the weight of the W2 transition distance in the lax bisimulation
-        target (default: ``gamma``, as in DBC)
+        target (default ``None``: ``gamma``, as in DBC; ``"discount"``: each sample's gamma^k of its model target,
+        the authors' agents, which with ``model_targets="n_step"`` is gamma^n)
     :param single_critic: one critic serves both MDPs (the abstract critic is the actual one)
     :param detach_abstract_critic_inputs: ``False`` (default, the paper's L_abstract_critic(psi_bar, phi, eta)):
         the abstract critic's TD gradient also trains f, g and the encoder; ``True``: the authors' code, Q_bar
@@ -707,20 +732,34 @@ class AbstractSideOptions:
     :param diagnostics_interval: every this many gradient steps, log the diagnostics of the learned map
         (``train/g_image_width``, ``train/g_jacobian_min_singular_value``, ``train/saturated_action_fraction``,
         ``train/actor_grad_ratio``, ``train/actor_grad_cosine``, ...); 0: never
+    :param abstract_critic_update: ``"joint"`` (default): the abstract critic's TD loss is summed with the critic's
+        and the homomorphism losses, one backward, one step; ``"after"`` (the authors' agents): its own step after
+        the critic-and-homomorphism step, on f(s), g(s, a) of the stepped f and g, detached
+    :param lax_distance: ``"paper"`` (default): ``(||f(s_i) - f(s_j)||_1 - |r_i - r_j| - alpha W2_ij)^2`` with W2
+        between the diagonal Gaussians as vectors; ``"authors"``: per-dimension mean of smooth-L1 for the abstract
+        distance, smooth-L1 of the rewards, and the per-dimension W2 averaged over dimensions
+    :param model_targets: ``"one_step"`` (default, the theory's tau and R): the homomorphism losses read r_t and
+        s_{t+1}; ``"n_step"`` (the authors' agents): the n-step return and s_{t+n} of the critic's target
     """
 
     abstract_side: bool = True
     lax_loss_coef: float = 1.0
     transition_loss_coef: float = 1.0
     reward_loss_coef: float = 1.0
-    lax_transition_weight: float | None = None
+    lax_transition_weight: float | str | None = None
     single_critic: bool = False
     detach_abstract_critic_inputs: bool = False
     action_spread_coef: float = 0.0
     action_spread_target: float = 0.3
     diagnostics_interval: int = 100
+    abstract_critic_update: str = "joint"
+    lax_distance: str = "paper"
+    model_targets: str = "one_step"
 
     def __post_init__(self) -> None:
+        for name, choices in ABSTRACT_SIDE_CHOICES.items():
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         if not isinstance(self.abstract_side, (bool, np.bool_)):
             raise ValueError(f"abstract_side must be True or False, got {self.abstract_side!r}")
         interval = self.diagnostics_interval
@@ -732,9 +771,13 @@ class AbstractSideOptions:
         if self.action_spread_target < 0:
             raise ValueError(f"action_spread_target must be >= 0, got {self.action_spread_target}")
         weight = self.lax_transition_weight
-        if weight is not None and weight < 0:
+        if isinstance(weight, str) and weight != "discount":
+            raise ValueError(f"lax_transition_weight must be a float >= 0, None (gamma) or 'discount', got {weight!r}")
+        if isinstance(weight, str):
+            pass
+        elif weight is not None and weight < 0:
             raise ValueError(f"lax_transition_weight must be >= 0, got {weight}")
-        if weight is not None and weight >= 1:
+        elif weight is not None and weight >= 1:
             warnings.warn(
                 f"lax_transition_weight={weight} >= 1: the lax bisimulation target is no longer a "
                 "contraction and the abstract distances can grow without bound."
