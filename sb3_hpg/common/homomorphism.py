@@ -11,7 +11,37 @@ from torch import nn
 
 # GaussianTransitionModel is shared with DBC / DeepMDP and lives in latent_models (importable from here, as before)
 from sb3_hpg.common.latent_models import GaussianTransitionModel, bisimulation_loss, masked_gaussian_nll
-from sb3_hpg.common.torch_layers import create_mlp_module
+from sb3_hpg.common.torch_layers import create_mlp_module, orthogonal_init
+
+#: The distances of the lax bisimulation loss (``lax_distance``)
+LAX_DISTANCES = ("paper", "authors")
+#: The initialisations of the abstract side's networks (``weight_init``)
+WEIGHT_INITS = ("default", "orthogonal")
+
+
+def authors_lax_bisimulation_loss(
+    abstract_states: th.Tensor,
+    rewards: th.Tensor,
+    next_mean: th.Tensor,
+    next_std: th.Tensor,
+    transition_weight: float | th.Tensor,
+    permutation: th.Tensor,
+) -> th.Tensor:
+    """
+    The authors' form of the lax bisimulation loss (``HPGAgent.get_lax_bisim``, ``lax_distance="authors"``):
+    ``mean_i (d_i - (rho_i + c_i w_i))^2`` with ``d_i`` the per-dimension mean of smooth-L1 between f(s_i) and f(s_j),
+    ``rho_i`` smooth-L1 between the rewards, ``w_i`` the per-dimension 2-Wasserstein distance
+    ``sqrt((mu_i - mu_j)^2 + (sigma_i - sigma_j)^2)`` averaged over dimensions, and ``c_i`` the weight (a float or
+    each sample's ``(batch, 1)`` discount). The target is detached: only f (and the encoder) learn from it.
+    """
+    distance = nn.functional.smooth_l1_loss(abstract_states, abstract_states[permutation], reduction="none").mean(1)
+    with th.no_grad():
+        reward_distance = nn.functional.smooth_l1_loss(rewards, rewards[permutation], reduction="none").mean(1)
+        mean, std = next_mean.detach(), next_std.detach()
+        transition_distance = th.sqrt((mean - mean[permutation]).pow(2) + (std - std[permutation]).pow(2)).mean(1)
+        weight = transition_weight.reshape(-1) if isinstance(transition_weight, th.Tensor) else transition_weight
+        target = reward_distance + weight * transition_distance
+    return (distance - target).pow(2).mean()
 
 
 class HomomorphismLosses(NamedTuple):
@@ -93,6 +123,10 @@ class MDPHomomorphism(nn.Module):
     :param true_homomorphism: a known ground-truth map instead of learned f and g (the paper's "DHPG + true
         (f, g)"): ``dict(state_indices=[...], action_indices=[...])``, coordinate projections of s and a; the
         abstract dimensions are then their lengths, and only tau_bar and R_bar are learned
+    :param transition_sigma: the SD form of tau_bar: ``"log_tanh"`` (default, log-SD squashed into [-5, 2]) or
+        ``"sigmoid"`` (the authors': ``1e-4 + (10 - 1e-4) sigmoid``)
+    :param weight_init: ``"default"`` (PyTorch's) or ``"orthogonal"`` (the authors' ``weight_init``: orthogonal weights,
+        zero biases, tau_bar's mean and SD heads each orthogonal)
     """
 
     def __init__(
@@ -104,8 +138,12 @@ class MDPHomomorphism(nn.Module):
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         true_homomorphism: dict[str, list[int]] | None = None,
+        transition_sigma: str = "log_tanh",
+        weight_init: str = "default",
     ) -> None:
         super().__init__()
+        if weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
         if true_homomorphism is not None:
             unknown = set(true_homomorphism) - {"state_indices", "action_indices"}
             if unknown or not {"state_indices", "action_indices"} <= set(true_homomorphism):
@@ -147,9 +185,17 @@ class MDPHomomorphism(nn.Module):
             self.state_encoder = CoordinateProjection(true_homomorphism["state_indices"])
             self.action_encoder = CoordinateProjection(true_homomorphism["action_indices"], offset=state_dim)
         self.transition_model = GaussianTransitionModel(
-            abstract_state_dim, abstract_action_dim, net_arch, activation_fn
+            abstract_state_dim, abstract_action_dim, net_arch, activation_fn, sigma_form=transition_sigma
         )
         self.reward_model = create_mlp_module(abstract_state_dim, 1, net_arch, activation_fn)
+        self.weight_init = weight_init
+        if weight_init == "orthogonal":
+            self.apply(orthogonal_init)
+            # tau_bar's last layer holds the mean and the SD heads: each orthogonal on its own (two heads, as theirs)
+            last = [module for module in self.transition_model.net if isinstance(module, nn.Linear)][-1]
+            with th.no_grad():
+                for head in last.weight.chunk(2, dim=0):
+                    nn.init.orthogonal_(head)
 
     def encode_state(self, states: th.Tensor) -> th.Tensor:
         """s_bar = f(s) (fp32, under bf16 autocast too)."""
@@ -235,7 +281,8 @@ class MDPHomomorphism(nn.Module):
         rewards: th.Tensor,
         next_states: th.Tensor,
         dones: th.Tensor,
-        lax_transition_weight: float = 0.99,
+        lax_transition_weight: float | th.Tensor = 0.99,
+        lax_distance: str = "paper",
     ) -> HomomorphismLosses:
         """
         Lax bisimulation and homomorphism losses on a batch of 1-step transitions.
@@ -245,7 +292,10 @@ class MDPHomomorphism(nn.Module):
         :param rewards: r_t, ``(batch, 1)``
         :param next_states: s_{t+1}, ``(batch, state_dim)`` (used as a detached target)
         :param dones: 1.0 where t -> t+1 is a termination, ``(batch, 1)``
-        :param lax_transition_weight: alpha, the weight of the W2 term in the lax bisimulation target
+        :param lax_transition_weight: alpha, the weight of the W2 term in the lax bisimulation target (a float, or
+            each sample's weight, ``(batch, 1)``)
+        :param lax_distance: ``"paper"`` (L1 distance, vector W2) or ``"authors"``
+            (:func:`authors_lax_bisimulation_loss`)
         """
         batch_size = states.shape[0]
         if batch_size < 2:
@@ -255,7 +305,17 @@ class MDPHomomorphism(nn.Module):
 
         # Lax bisimulation (eq. 30): the right-hand side is a detached target.
         permutation = th.randperm(batch_size, device=states.device)
-        lax_loss = bisimulation_loss(abstract_states, rewards, mean, std, lax_transition_weight, permutation)
+        if lax_distance == "authors":
+            lax_loss = authors_lax_bisimulation_loss(
+                abstract_states, rewards, mean, std, lax_transition_weight, permutation
+            )
+        elif lax_distance == "paper":
+            weight = lax_transition_weight
+            if isinstance(weight, th.Tensor):
+                weight = weight.reshape(-1)
+            lax_loss = bisimulation_loss(abstract_states, rewards, mean, std, weight, permutation)  # type: ignore[arg-type]
+        else:
+            raise ValueError(f"lax_distance must be one of {LAX_DISTANCES}, got {lax_distance!r}")
 
         # Homomorphism loss (eq. 31), transition term: NLL of f(s_{t+1}) under tau_bar, terminal steps masked.
         with th.no_grad():

@@ -15,6 +15,10 @@ from sb3_hpg.common.torch_layers import create_mlp_module
 REWARD_INPUTS = ("next_latent", "latent_action")
 #: The transition models of :class:`LatentModel`
 TRANSITION_MODELS = ("gaussian", "deterministic")
+#: The SD forms of :class:`GaussianTransitionModel`
+SIGMA_FORMS = ("log_tanh", "sigmoid")
+#: The SD range of ``sigma_form="sigmoid"`` (the authors' ``ProbabilisticTransitionModel``)
+SIGMOID_SIGMA_MIN, SIGMOID_SIGMA_MAX = 1e-4, 10.0
 
 
 class GaussianTransitionModel(nn.Module):
@@ -27,8 +31,10 @@ class GaussianTransitionModel(nn.Module):
     :param action_dim: dimension of the (abstract) action (DHPG: of a_bar)
     :param net_arch: hidden layer sizes
     :param activation_fn: activation function
-    :param log_std_min: lower bound of log sigma
-    :param log_std_max: upper bound of log sigma
+    :param log_std_min: lower bound of log sigma (``sigma_form="log_tanh"``)
+    :param log_std_max: upper bound of log sigma (``sigma_form="log_tanh"``)
+    :param sigma_form: ``"log_tanh"`` (default): ``sigma = exp(lo + (hi - lo) (tanh(x) + 1) / 2)`` with the log bounds
+        above; ``"sigmoid"`` (the authors' ``ProbabilisticTransitionModel``): ``sigma = 1e-4 + (10 - 1e-4) sigmoid(x)``
     """
 
     def __init__(
@@ -39,21 +45,27 @@ class GaussianTransitionModel(nn.Module):
         activation_fn: type[nn.Module] = nn.ReLU,
         log_std_min: float = -5.0,
         log_std_max: float = 2.0,
+        sigma_form: str = "log_tanh",
     ) -> None:
         super().__init__()
         if log_std_min >= log_std_max:
             raise ValueError(f"log_std_min ({log_std_min}) must be < log_std_max ({log_std_max})")
+        if sigma_form not in SIGMA_FORMS:
+            raise ValueError(f"sigma_form (transition_sigma) must be one of {SIGMA_FORMS}, got {sigma_form!r}")
         self.state_dim = state_dim
         self.log_std_min = log_std_min
         self.log_std_max = log_std_max
+        self.sigma_form = sigma_form
         self.net = create_mlp_module(state_dim + action_dim, 2 * state_dim, net_arch, activation_fn)
 
     def forward(self, states: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
         :return: mean and standard deviation of the next latent state, each ``(batch, state_dim)``
         """
-        mean, raw_log_std = self.net(th.cat([states, actions.to(states.dtype)], dim=1)).float().chunk(2, dim=1)
-        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (th.tanh(raw_log_std) + 1.0)
+        mean, raw_sigma = self.net(th.cat([states, actions.to(states.dtype)], dim=1)).float().chunk(2, dim=1)
+        if self.sigma_form == "sigmoid":
+            return mean, SIGMOID_SIGMA_MIN + (SIGMOID_SIGMA_MAX - SIGMOID_SIGMA_MIN) * th.sigmoid(raw_sigma)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (th.tanh(raw_sigma) + 1.0)
         return mean, log_std.exp()
 
 

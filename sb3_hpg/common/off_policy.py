@@ -611,13 +611,19 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
             return self._weighted_homomorphism_losses(batch)
 
     def _weighted_homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
+        if self.model_targets == "n_step":  # the authors': the critic's n-step return and s_{t+n}
+            rewards, next_features, dones = batch.rewards, batch.next_features, batch.dones
+        else:
+            rewards, next_features, dones = batch.one_step_rewards, batch.one_step_next_features, batch.one_step_dones
+        weight = batch.discounts if self.lax_transition_weight == "discount" else self.lax_transition_weight
         losses = self.homomorphism.losses(
             batch.features,
             batch.actions,
-            batch.one_step_rewards,
-            batch.one_step_next_features,
-            batch.one_step_dones,
-            lax_transition_weight=self.lax_transition_weight,
+            rewards,
+            next_features,
+            dones,
+            lax_transition_weight=weight,
+            lax_distance=self.lax_distance,
         )
         total = (
             self.lax_loss_coef * losses.lax_bisimulation
@@ -679,16 +685,19 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
 
     def _log_critic_losses(self, losses: CriticLosses, logs: TrainLogs) -> None:
         error, normalised_error = self._value_equivalence(losses.q_values, losses.abstract_q_values)
-        parts = losses.homomorphism_parts
         logs["abstract_critic_loss"].append(losses.abstract_critic.detach())
+        self._log_homomorphism_losses(losses.homomorphism_parts, losses.homomorphism, logs)
+        logs["value_equivalence_abs_error"].append(error)
+        logs["value_equivalence_error"].append(normalised_error)
+
+    @staticmethod
+    def _log_homomorphism_losses(parts: HomomorphismLosses, total: th.Tensor, logs: TrainLogs) -> None:
         logs["lax_bisimulation_loss"].append(parts.lax_bisimulation.detach())
         logs["transition_loss"].append(parts.transition.detach())
         logs["reward_loss"].append(parts.reward.detach())
         if parts.action_spread is not None:
             logs["action_spread_loss"].append(parts.action_spread.detach())
-        logs["homomorphism_loss"].append(losses.homomorphism.detach())
-        logs["value_equivalence_abs_error"].append(error)
-        logs["value_equivalence_error"].append(normalised_error)
+        logs["homomorphism_loss"].append(total.detach())
 
     def _excluded_homomorphic_save_params(self) -> list[str]:
         return [

@@ -9,8 +9,9 @@ from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from sb3_hpg.common.homomorphism import MDPHomomorphism
-from sb3_hpg.common.torch_layers import AbstractCritic
+from sb3_hpg.common.homomorphism import WEIGHT_INITS, MDPHomomorphism
+from sb3_hpg.common.latent_models import SIGMA_FORMS
+from sb3_hpg.common.torch_layers import AbstractCritic, orthogonal_init
 
 
 def unique_parameters(*modules: nn.Module) -> list[nn.Parameter]:
@@ -169,7 +170,15 @@ class HomomorphicPolicyMixin(EncodedPolicyMixin):
         single_critic: bool,
         true_homomorphism: dict[str, list[int]] | None = None,
         abstract_side: bool = True,
+        transition_sigma: str = "log_tanh",
+        weight_init: str = "default",
     ) -> None:
+        if transition_sigma not in SIGMA_FORMS:
+            raise ValueError(f"transition_sigma must be one of {SIGMA_FORMS}, got {transition_sigma!r}")
+        if weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
+        self.transition_sigma = transition_sigma
+        self.weight_init = weight_init
         self.abstract_side = bool(abstract_side)
         action_dim = get_action_dim(self.action_space)
         self.true_homomorphism = (
@@ -198,6 +207,8 @@ class HomomorphicPolicyMixin(EncodedPolicyMixin):
             single_critic=self.single_critic,
             true_homomorphism=self.true_homomorphism,
             abstract_side=self.abstract_side,
+            transition_sigma=self.transition_sigma,
+            weight_init=self.weight_init,
         )
 
     def _build_abstract_side(self, lr_schedule: Schedule) -> bool:
@@ -241,6 +252,8 @@ class HomomorphicPolicyMixin(EncodedPolicyMixin):
             net_arch=self.homomorphism_net_arch,
             activation_fn=activation_fn,
             true_homomorphism=self.true_homomorphism,
+            transition_sigma=self.transition_sigma,
+            weight_init=self.weight_init,
         ).to(self.device)
         self.homomorphism.optimizer = self._make_optimizer(list(self.homomorphism.parameters()), lr_schedule)
 
@@ -265,6 +278,8 @@ class HomomorphicPolicyMixin(EncodedPolicyMixin):
             self.abstract_critic = AbstractCritic(
                 self.abstract_state_dim, self.abstract_action_dim, net_arch, activation_fn, n_critics=n_critics
             ).to(self.device)
+            if self.weight_init == "orthogonal":
+                self.abstract_critic.apply(orthogonal_init)
             self.abstract_critic_target = copy.deepcopy(self.abstract_critic)
             self.abstract_critic.optimizer = self._make_optimizer(list(self.abstract_critic.parameters()), lr_schedule)
         self.abstract_critic_target.train(False)

@@ -44,9 +44,9 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     Each gradient step: sample (n-step fields), random shift (pad 4) of o_t and o_{t+n}, s = E(o_t) with gradient,
     s' = E(o_{t+n}) without (the online encoder, as DrQ-v2; ``target_encoder=True``: a Polyak target encoder);
     critic: ``sum_j mse(Q_j(s, a), r + gamma^n min_j Q_targ_j(s', a'))`` with ``a' = mu(s') + clip(sigma eps, ±c)``
-    from the online actor (no target actor), one step of the critic and the encoder; every ``policy_delay`` steps the
+    from the online actor (``target_actor=True``: the target actor), one step of the critic and the encoder; every ``policy_delay`` steps the
     actor, ``-min_j Q_j(s, mu(s) + clip(sigma eps, ±c))`` on detached features (the gradient reaches the actor only);
-    every ``target_update_interval`` steps Polyak averaging of the target critic. sigma is the exploration SD of the
+    every ``target_update_interval`` steps Polyak averaging of the target critic and the target actor. sigma is the exploration SD of the
     moment (``LinearNormalActionNoise``: linear(1.0 -> 0.1) over ``exploration_noise_steps``), c =
     ``target_noise_clip``. Both intervals count gradient steps across ``train()`` calls.
 
@@ -86,6 +86,16 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     :param augmentation_pad: maximal shift in pixels
     :param target_encoder: ``False`` (DrQ-v2): next observations through the online encoder without gradient;
         ``True``: through a Polyak-averaged target encoder (SAC-AE / DrQ style, HomomorphicTD3's default)
+    :param target_actor: ``False`` (DrQ-v2): the target action a' = mu(s') + noise comes from the online actor;
+        ``True`` (SB3 TD3, the authors' DHPG): from the Polyak target actor ``actor_target`` (clamped to [-1, 1]).
+        ``actor_target`` exists either way (SB3 TD3's surface): averaged on the target schedule, saved and loaded
+    :param actor_loss_noise: ``True`` (DrQ-v2): the actor loss reads mu(s) + clip(sigma eps, ±c); ``False`` (SB3
+        TD3, the authors): the noiseless mu(s)
+    :param uniform_warmup: ``True`` (DrQ-v2, the authors): uniform random actions with no noise added until
+        ``learning_starts``; ``False`` (SB3): SB3 adds the exploration noise to the uniform sample (and clips)
+    :param delayed_updates_at_first_step: ``False`` (SB3): the actor and the targets are updated at gradient steps
+        ``policy_delay``, 2 ``policy_delay``, ...; ``True`` (the authors: ``step % 2 == 0`` from an even first step):
+        at steps 1, 1 + ``policy_delay``, ... (and likewise for ``target_update_interval``)
     :param mixed_precision: ``None`` (fp32) or ``"bf16"`` (forward passes under bf16 autocast; needs bf16 hardware)
     :param check_finite: stop with a ``NonFiniteError`` naming the first non-finite reward, observation or action
         of the env (at the env step) and the first non-finite loss (at the gradient step); ``False``: train on
@@ -128,6 +138,10 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         augment_images: bool | None = None,
         augmentation_pad: int = 4,
         target_encoder: bool = False,
+        target_actor: bool = False,
+        actor_loss_noise: bool = True,
+        uniform_warmup: bool = True,
+        delayed_updates_at_first_step: bool = False,
         mixed_precision: str | None = None,
         check_finite: bool = True,
         stats_window_size: int = 100,
@@ -143,6 +157,19 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         self.target_update_interval = check_interval("target_update_interval", target_update_interval)
         if (target_policy_noise is not None and target_policy_noise < 0) or target_noise_clip < 0:
             raise ValueError("target_policy_noise (or None) and target_noise_clip must be >= 0")
+        for name, value in [
+            ("target_actor", target_actor),
+            ("actor_loss_noise", actor_loss_noise),
+            ("uniform_warmup", uniform_warmup),
+            ("delayed_updates_at_first_step", delayed_updates_at_first_step),
+            ("target_encoder", target_encoder),
+        ]:
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+        self.target_actor = bool(target_actor)
+        self.actor_loss_noise = bool(actor_loss_noise)
+        self.uniform_warmup = bool(uniform_warmup)
+        self.delayed_updates_at_first_step = bool(delayed_updates_at_first_step)
         super().__init__(
             policy,
             env,
@@ -193,10 +220,11 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
             self._setup_model()
 
     def _setup_sb3_model(self) -> None:
-        # TD3's _setup_model without the target actor (DrQ-v2 has none)
+        # TD3's _setup_model (the target actor is the policy's, Polyak-averaged with the other targets)
         OffPolicyAlgorithm._setup_model(self)
         self._create_aliases()
-        self.actor_batch_norm_stats, self.actor_batch_norm_stats_target = [], []
+        self.actor_batch_norm_stats = get_parameters_by_name(self.actor, ["running_"])
+        self.actor_batch_norm_stats_target = get_parameters_by_name(self.actor_target, ["running_"])
         self.critic_batch_norm_stats = get_parameters_by_name(self.critic, ["running_"])
         self.critic_batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"])
         if self.target_policy_noise is None and self._exploration_noise_std() is None:
@@ -205,6 +233,27 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
                 f"{self.action_noise!r} has none that DrQV2 can read (use LinearNormalActionNoise or NormalActionNoise, "
                 "or set target_policy_noise)"
             )
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        SB3's, except during the warm-up with ``uniform_warmup=True`` (DrQ-v2, the authors): uniform random actions
+        with no noise added (SB3 adds the exploration noise to its uniform sample and clips, which at SD 1 puts ~45%
+        of the components at the bounds). The noise is still called once per step, so that its schedule counts the
+        warm-up steps as DrQ-v2's does.
+        """
+        if self.uniform_warmup and self.num_timesteps < learning_starts:
+            if action_noise is not None:
+                action_noise()
+            return super()._sample_action(learning_starts, None, n_envs)
+        return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    def _delayed_update_due(self, interval: int) -> bool:
+        """Whether this gradient step updates the actor / the targets, every ``interval`` steps: at steps interval,
+        2 interval, ... (SB3) or, with ``delayed_updates_at_first_step``, at steps 1, 1 + interval, ... (the authors)."""
+        offset = 1 if self.delayed_updates_at_first_step else 0
+        return (self._n_updates - offset) % interval == 0
 
     def _update_learning_rates(self) -> None:
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer, *self._critic_side_optimizers()])
@@ -238,18 +287,23 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         self._n_updates += 1
         batch = self._encode_batch(data)
         with record_function("drqv2/critic_losses"), self._autocast():
-            critic_loss, q_values, next_actions = self._critic_loss(batch)
-            extra_loss = self._critic_side_losses(batch, next_actions, q_values, logs)
+            if self._critic_side_losses_first():
+                extra_loss = self._critic_side_losses(batch, None, None, logs)
+                critic_loss, q_values, next_actions = self._critic_loss(batch)
+            else:
+                critic_loss, q_values, next_actions = self._critic_loss(batch)
+                extra_loss = self._critic_side_losses(batch, next_actions, q_values, logs)
         self._step_critics(critic_loss if extra_loss is None else critic_loss + extra_loss)
         logs["critic_loss"].append(critic_loss.detach())
         logs["q_value"].append(q_values[0].detach().mean())
         self._after_critic_step(batch, logs)
-        if self._n_updates % self.policy_delay == 0:
+        if self._delayed_update_due(self.policy_delay):
             with record_function("drqv2/actor_update"):
                 self._update_actor(batch, logs)
-        if self._n_updates % self.target_update_interval == 0:
+        if self._delayed_update_due(self.target_update_interval):
             self._polyak_update_targets()
             polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+            polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
     def _critic_loss(self, batch: EncodedBatch) -> tuple[th.Tensor, tuple[th.Tensor, ...], th.Tensor]:
         """
@@ -257,21 +311,47 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         a' = pi(s') + clipped noise from the online actor, its Q values and a' (nothing stepped).
         """
         with th.no_grad():
-            next_actor_features = self.policy.actor_features(batch.next_observations, batch.next_features)
-            next_actions = clipped_noisy_action(
-                self.policy.actor_mean(next_actor_features), self._noise_std(), self.target_noise_clip
-            )
+            next_actions = self._noisy_target_action(self._next_mean_actions(batch))
             next_q = th.cat(self.policy.q_values(self.critic_target, batch.next_features, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True)[0]
             target_q_values = batch.rewards + (1 - batch.dones) * batch.discounts * next_q
         q_values = self.policy.q_values(self.critic, batch.features, batch.actions)
         return self._td_loss(q_values, target_q_values), q_values, next_actions
 
+    def _noisy_target_action(self, mean: th.Tensor) -> th.Tensor:
+        """
+        ``mean + clip(sigma eps, ±c)`` (one draw of eps from torch's global RNG) inside the action bounds: DrQ-v2's
+        clamp to [-1 + 1e-6, 1 - 1e-6] (online actor), or SB3 TD3's and the authors' clamp to [-1, 1]
+        (``target_actor=True``).
+        """
+        if not self.target_actor:
+            return clipped_noisy_action(mean, self._noise_std(), self.target_noise_clip)
+        noise = th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_()
+        return (mean + (noise * self._noise_std()).clamp(-self.target_noise_clip, self.target_noise_clip)).clamp(-1, 1)
+
+    def _next_mean_actions(self, batch: EncodedBatch) -> th.Tensor:
+        """mu(s') of the target action: the online actor's (DrQ-v2) or, with ``target_actor``, the target actor's."""
+        if self.target_actor:
+            features = self.policy.actor_target_features(batch.next_observations, batch.next_features)
+            return self.policy.actor_target_mean(features)
+        return self.policy.actor_mean(self.policy.actor_features(batch.next_observations, batch.next_features))
+
     def _critic_side_losses(
-        self, batch: EncodedBatch, next_actions: th.Tensor, q_values: tuple[th.Tensor, ...], logs: TrainLogs
+        self,
+        batch: EncodedBatch,
+        next_actions: th.Tensor | None,
+        q_values: tuple[th.Tensor, ...] | None,
+        logs: TrainLogs,
     ) -> th.Tensor | None:
-        """The losses a subclass steps together with the critic's (``_critic_side_optimizers``); ``None``: none."""
+        """
+        The losses a subclass steps together with the critic's (``_critic_side_optimizers``); ``None``: none.
+        ``next_actions`` and ``q_values`` are ``None`` where ``_critic_side_losses_first()``.
+        """
         return None
+
+    def _critic_side_losses_first(self) -> bool:
+        """Whether the side losses are computed (their random draws made) before the critic's TD loss."""
+        return False
 
     def _after_critic_step(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         """Called after the critic step of each gradient step (subclasses: diagnostics)."""
@@ -283,9 +363,9 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         """
         states = batch.features.detach()
         actor_features = self.policy.actor_features(batch.observations, batch.features)
-        actions_pi = clipped_noisy_action(
-            self.policy.actor_mean(actor_features), self._noise_std(), self.target_noise_clip
-        )
+        actions_pi = self.policy.actor_mean(actor_features)
+        if self.actor_loss_noise:
+            actions_pi = clipped_noisy_action(actions_pi, self._noise_std(), self.target_noise_clip)
         q_pi = th.cat(self.policy.q_values(self.critic, states, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
         return {"actor_loss": -q_pi.mean(), "_states": states, "_actions": actions_pi}
 

@@ -79,8 +79,9 @@ class DrQV2Critic(ContinuousCritic):
 class DrQV2Policy(EncodedPolicyMixin, TD3Policy):
     """
     Policy of DrQ-v2 (Yarats et al., 2021): one encoder E shared by actor and critic and trained by the critic alone
-    (the actor reads its features detached), a deterministic actor mu and a twin critic with a Polyak target (no
-    target actor: DrQ-v2 bootstraps from the online actor). With pixels (``DrQv2Encoder``) and
+    (the actor reads its features detached), a deterministic actor mu and a twin critic with a Polyak target, and
+    SB3 TD3's Polyak target actor ``actor_target`` (on the target encoder), which gives the target action only with
+    the algorithm's ``target_actor=True``: DrQ-v2 bootstraps from the online actor. With pixels (``DrQv2Encoder``) and
     ``separate_trunks=True`` (the default there) the layout is DrQ-v2's: E is the convolutions alone and the actor
     and the critic each have a trunk (Linear -> LayerNorm -> tanh to ``features_extractor_kwargs["features_dim"]``,
     50), the actor's trained by the actor loss; ``separate_trunks=False`` is the DHPG paper's layout, the trunk inside
@@ -184,21 +185,35 @@ class DrQV2Policy(EncodedPolicyMixin, TD3Policy):
             self.actor = self.make_actor(features_extractor=encoder)
             self.critic = self.make_critic(features_extractor=encoder)
             self.critic_target = self.make_critic(features_extractor=target_encoder)
+            with th.random.fork_rng(devices=[]):  # its initial weights are overwritten: leave the draws as they were
+                actor_target = self.make_actor(features_extractor=target_encoder)
         else:
             self.actor, self.critic, self.critic_target = self.make_actor(), self.make_critic(), self.make_critic()
+            with th.random.fork_rng(devices=[]):
+                actor_target = self.make_actor()
         for module in [self.actor.trunk, self.actor.mu, self.critic.trunk, *self.critic.q_networks]:
             if module is not None:
                 module.apply(orthogonal_init)  # DrQ-v2's weight_init (the encoder initialises itself)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.actor_target = None  # type: ignore[assignment]
+        # SB3 TD3's target actor (its public surface): a copy of the actor, Polyak-averaged with the targets
+        actor_target.load_state_dict(self.actor.state_dict())
+        self.actor_target = actor_target
         self.actor.optimizer = self._make_optimizer(self.actor_parameters(), lr_schedule)
         # The critic optimiser steps the critic's encoder: trained by the critic loss (and a subclass's losses).
         self.critic.optimizer = self._make_optimizer(list(self.critic.parameters()), lr_schedule)
         self.critic_target.set_training_mode(False)
+        self.actor_target.set_training_mode(False)
 
     def actor_mean(self, actor_features: th.Tensor) -> th.Tensor:
         """mu(s), the deterministic action, from the actor's input features (fp32, under bf16 autocast too)."""
         return self.actor.mu(self.actor.trunk(actor_features)).float()
+
+    def actor_target_mean(self, actor_target_features: th.Tensor) -> th.Tensor:
+        """mu_targ(s), the target actor's action, from its input features (fp32, under bf16 autocast too)."""
+        return self.actor_target.mu(self.actor_target.trunk(actor_target_features)).float()
+
+    def target_network_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        return [*super().target_network_pairs(), (self.actor, self.actor_target)]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -5,6 +5,7 @@ from typing import Any, ClassVar
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
+from torch.profiler import record_function
 
 from sb3_hpg.common.homomorphism import gradient_norm_ratio
 from sb3_hpg.common.off_policy import AbstractSideOptions, CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
@@ -17,6 +18,13 @@ from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 #: 1M frames. ``"states"``: SB3 TD3's settings, chosen by measurement on state tasks (``benchmarks/RESULTS.md``,
 #: "Issue 22"); its constant exploration SD 0.1 is SB3's docs' N(0, 0.1) (and DrQ-v2's final SD).
 #: ``target_policy_noise=None`` (paper) means the current exploration SD.
+#: ``"authors"``: the authors' released deterministic agent (``agents/hpg.py`` with ``cfgs/agent/hpg.yaml`` and
+#: ``cfgs/config.yaml``, the default ``use_aug: false``; ``augment_images=True`` gives ``hpg_aug.yaml``), update for
+#: update (``benchmarks/check_authors_reference.py``): a single critic, a Polyak target actor for a' and a_bar', the
+#: noiseless actor-loss action, a_bar'-space target noise, the abstract critic as its own step after the critic
+#: step, their lax distance and tau_bar's sigmoid SD, n-step model targets weighted by gamma^n, orthogonal
+#: initialisation, no target encoder, 50-d abstract actions (``matching_dims: false``), hidden layers of 256 (two)
+#: everywhere, and the actor and targets stepped from the first update.
 DEFAULT_TABLES: dict[str, dict[str, Any]] = {
     "paper": {
         "learning_rate": 1e-4,
@@ -26,6 +34,8 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "target_noise_clip": 0.3,
         "exploration_noise_initial": 1.0,
         "exploration_noise_final": 0.1,
+        "target_encoder": True,
+        "uniform_warmup": True,
     },
     "states": {
         "learning_rate": 1e-3,
@@ -35,10 +45,49 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "target_noise_clip": 0.5,
         "exploration_noise_initial": 0.1,
         "exploration_noise_final": 0.1,
+        "target_encoder": True,
+        "uniform_warmup": False,  # SB3 TD3's warm-up (the drop-in): the noise is added to the uniform sample
+    },
+    "authors": {
+        "learning_rate": 1e-4,
+        "buffer_size": 1_000_000,
+        "learning_starts": 2000,
+        "batch_size": 256,
+        "tau": 0.01,
+        "gamma": 0.99,
+        "n_steps": 3,
+        "target_policy_noise": None,
+        "target_noise_clip": 0.3,
+        "exploration_noise_initial": 1.0,
+        "exploration_noise_final": 0.1,
+        "exploration_noise_steps": 100_000,
+        "augment_images": False,
+        "target_encoder": False,
+        "target_actor": True,
+        "actor_loss_noise": False,
+        "uniform_warmup": True,
+        "delayed_updates_at_first_step": True,
+        "abstract_target_noise": "abstract",
+        "abstract_critic_update": "after",
+        "detach_abstract_critic_inputs": True,
+        "lax_distance": "authors",
+        "model_targets": "n_step",
+        "lax_transition_weight": "discount",
+        "policy_kwargs": {
+            "net_arch": [256, 256],
+            "n_critics": 1,
+            "abstract_state_dim": 50,
+            "abstract_action_dim": 50,
+            "homomorphism_net_arch": [256, 256],
+            "transition_sigma": "sigmoid",
+            "weight_init": "orthogonal",
+        },
     },
 }
 
 HPG_UPDATES = ("sum", "independent", "hpg_only")
+#: where the noise of the abstract target action goes (``abstract_target_noise``)
+ABSTRACT_TARGET_NOISES = ("action", "abstract")
 
 
 class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
@@ -108,17 +157,26 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         train_freq: int | tuple[int, str] = 1,
         policy_delay: int = 2,
         target_update_interval: int = 2,
-        target_encoder: bool = True,
+        target_encoder: bool | None = None,
         hpg_update: str = "sum",
+        abstract_target_noise: str | None = None,
         defaults: str = "auto",
         **kwargs: Any,
     ):
         env, table = self._default_table(defaults, env, kwargs.get("verbose", 0))
-        for name, value in table.items():
-            kwargs.setdefault(name, value)
+        given = {"target_encoder": target_encoder, "abstract_target_noise": abstract_target_noise}
+        kwargs.update({name: value for name, value in given.items() if value is not None})
+        self._fill_from_table(table, kwargs)
+        target_encoder = kwargs.pop("target_encoder")
+        abstract_target_noise = kwargs.pop("abstract_target_noise", "action")
         self.defaults = defaults
         if hpg_update not in HPG_UPDATES:
             raise ValueError(f"hpg_update must be one of {HPG_UPDATES}, got {hpg_update!r}")
+        if abstract_target_noise not in ABSTRACT_TARGET_NOISES:
+            raise ValueError(
+                f"abstract_target_noise must be one of {ABSTRACT_TARGET_NOISES}, got {abstract_target_noise!r}"
+            )
+        self.abstract_target_noise = abstract_target_noise
         options = AbstractSideOptions.pop_from(kwargs)
         options.check_hpg_update(hpg_update)
         init_setup_model = kwargs.pop("_init_setup_model", True)
@@ -147,25 +205,54 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         critic_loss, q_values, next_actions = self._critic_loss(batch)
         return self._abstract_critic_losses(batch, next_actions, q_values)._replace(critic=critic_loss)
 
+    def _critic_side_losses_first(self) -> bool:
+        # the authors' order of the random draws: the homomorphism losses' (permutation, reward sample), then a''s
+        return self.abstract_side and self.abstract_critic_update == "after"
+
     def _critic_side_losses(
-        self, batch: EncodedBatch, next_actions: th.Tensor, q_values: tuple[th.Tensor, ...], logs: TrainLogs
+        self,
+        batch: EncodedBatch,
+        next_actions: th.Tensor | None,
+        q_values: tuple[th.Tensor, ...] | None,
+        logs: TrainLogs,
     ) -> th.Tensor | None:
         if not self.abstract_side:
             return None
+        if self.abstract_critic_update == "after":  # the abstract critic steps on its own, after this step
+            parts, homomorphism_loss = self._homomorphism_losses(batch)
+            self._log_homomorphism_losses(parts, homomorphism_loss, logs)
+            return homomorphism_loss
+        assert next_actions is not None and q_values is not None
         losses = self._abstract_critic_losses(batch, next_actions, q_values)
         self._log_critic_losses(losses, logs)
         return losses.homomorphism + losses.abstract_critic
 
+    def _abstract_td_target(self, batch: EncodedBatch, next_actions: th.Tensor | None) -> th.Tensor:
+        """
+        ``r + gamma^k (1 - done) min_j Q_bar_targ_j(f(s'), a_bar')`` (no gradient), a_bar' = g(s', a') with the
+        critic's noisy a' (``abstract_target_noise="action"``), or clamp(g(s', mu'(s')) + clip(sigma eps, ±c), ±1)
+        with mu' the target action's actor and a fresh draw of eps (``"abstract"``, the authors').
+        """
+        with th.no_grad():
+            next_states = batch.next_features
+            next_abstract_states = self.homomorphism.encode_state(next_states)
+            if self.abstract_target_noise == "abstract":
+                mean = self.homomorphism.encode_action(next_states, self._next_mean_actions(batch))
+                noise = th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_()
+                noise = (noise * self._noise_std()).clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_abstract_actions = (mean + noise).clamp(-1.0, 1.0)
+            else:
+                assert next_actions is not None
+                next_abstract_actions = self.homomorphism.encode_action(next_states, next_actions)
+            next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
+            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0]
+            return batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
+
     def _abstract_critic_losses(
         self, batch: EncodedBatch, next_actions: th.Tensor, q_values: tuple[th.Tensor, ...]
     ) -> CriticLosses:
-        """Homomorphism losses and the abstract critic's TD loss, target a_bar' = g(s', a') with DrQ-v2's a'."""
-        with th.no_grad():
-            next_abstract_states = self.homomorphism.encode_state(batch.next_features)
-            next_abstract_actions = self.homomorphism.encode_action(batch.next_features, next_actions)
-            next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
-            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0]
-            target_abstract_q = batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
+        """Homomorphism losses and the abstract critic's TD loss (``abstract_critic_update="joint"``)."""
+        target_abstract_q = self._abstract_td_target(batch, next_actions)
         homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
         current_abstract_q = self._current_abstract_q_values(homomorphism_losses)
         return CriticLosses(
@@ -176,7 +263,34 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
             abstract_q_values=current_abstract_q[0],
         )
 
+    def _step_abstract_critic(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        """
+        ``abstract_critic_update="after"`` (the authors' ``update_abstract_critic``): the abstract critic's TD loss on
+        f(s), g(s, a) of the f and g just stepped (detached: Q_bar alone learns), its own backward and step.
+        """
+        with th.no_grad(), self._autocast():
+            states = batch.features.detach()
+            abstract_states, abstract_actions = self.homomorphism(states, batch.actions)
+        with self._autocast():
+            target_abstract_q = self._abstract_td_target(batch, None)
+            current_abstract_q = self.abstract_critic(abstract_states, abstract_actions)
+            loss = self._td_loss(current_abstract_q, target_abstract_q)
+        optimizer = self.abstract_critic.optimizer
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        with th.no_grad(), self._autocast():
+            q_values = self.policy.q_values(self.critic, states, batch.actions)[0]
+            abstract_q_values = self.abstract_critic(abstract_states, abstract_actions)[0]
+        error, normalised_error = self._value_equivalence(q_values, abstract_q_values)
+        logs["abstract_critic_loss"].append(loss.detach())
+        logs["value_equivalence_abs_error"].append(error)
+        logs["value_equivalence_error"].append(normalised_error)
+
     def _after_critic_step(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        if self.abstract_side and self.abstract_critic_update == "after":
+            with record_function("hpg_td3/abstract_critic_step"):
+                self._step_abstract_critic(batch, logs)
         if self._diagnostics_due():
             self._log_map_diagnostics(batch, logs)
             self._pending_diagnostics = True

@@ -33,6 +33,10 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, DrQV2Policy):
     :param single_critic: The actual critic also serves as the abstract critic (paper appendix F.3);
         needs ``abstract_state_dim`` = features dim and ``abstract_action_dim`` = action dim
     :param abstract_side: ``False``: no abstract network is built (the algorithm's exact ablation; set by it)
+    :param transition_sigma: the SD form of tau_bar: ``"log_tanh"`` (default) or ``"sigmoid"`` (the authors'
+        ``1e-4 + (10 - 1e-4) sigmoid``)
+    :param weight_init: initialisation of f, g, tau_bar, R_bar and Q_bar: ``"default"`` (PyTorch's) or
+        ``"orthogonal"`` (the authors' ``weight_init``; the actor and critic are orthogonal either way, as DrQ-v2)
     :param kwargs: the arguments of :class:`~sb3_hpg.drqv2.policies.DrQV2Policy` (``net_arch``, default
         ``[256, 256]`` here, the DHPG paper's; ``features_extractor_class``, ``share_features_extractor``, ...);
         ``separate_trunks`` must stay ``False`` (f and g read the shared trunk's state)
@@ -54,6 +58,8 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, DrQV2Policy):
         single_critic: bool = False,
         true_homomorphism: dict[str, list[int]] | None = None,
         abstract_side: bool = True,
+        transition_sigma: str = "log_tanh",
+        weight_init: str = "default",
         separate_trunks: bool = False,
         **kwargs: Any,
     ) -> None:
@@ -73,6 +79,8 @@ class HomomorphicTD3Policy(HomomorphicPolicyMixin, DrQV2Policy):
             single_critic,
             true_homomorphism,
             abstract_side,
+            transition_sigma=transition_sigma,
+            weight_init=weight_init,
         )
         super().__init__(observation_space, action_space, lr_schedule, *args, separate_trunks=False, **kwargs)
 
