@@ -1,0 +1,312 @@
+"""
+Sphinx directives that generate parts of the sb3_hpg documentation from the code, so that the pages cannot drift
+from it:
+
+- ``.. hpg-options:: sb3_hpg.HomomorphicSAC`` -- every constructor option of an algorithm in one table (its own
+  arguments, those it passes on to its base classes, the options of the abstract side and the policy's
+  ``policy_kwargs``), with the default and the description from the docstring that documents it;
+- ``.. hpg-env-table::`` -- every environment id that ``import hpg_envs`` registers with gymnasium, with its
+  observation and action spaces, read from the gymnasium registry at build time (cached in the doctree folder);
+- ``.. hpg-cli-commands::`` -- the verbs of ``sb3-hpg`` (``sb3_hpg.cli.COMMANDS``);
+- ``.. hpg-zoo-algos::`` -- the algorithms ``sb3-hpg`` adds to rl-zoo3 (``sb3_hpg.zoo.algos.HPG_ALGOS``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import inspect
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+from docutils import nodes
+from docutils.statemachine import StringList
+from sphinx.application import Sphinx
+from sphinx.util.docutils import SphinxDirective
+
+SKIPPED_ARGUMENTS = {"self", "policy", "env", "_init_setup_model", "observation_space", "action_space", "lr_schedule"}
+_PARAM = re.compile(r"^:param (\w+):\s*(.*)$")
+
+
+def docstring_params(obj: Any) -> dict[str, str]:
+    """The ``:param name: text`` entries of an object's docstring (continuation lines joined)."""
+    params: dict[str, list[str]] = {}
+    current = None
+    for line in (inspect.getdoc(obj) or "").splitlines():
+        match = _PARAM.match(line)
+        if match:
+            current = match.group(1)
+            params[current] = [match.group(2)]
+        elif current is not None and line.startswith(" ") and line.strip():
+            params[current].append(line.strip())
+        else:
+            current = None
+    return {name: " ".join(text).strip() for name, text in params.items()}
+
+
+def constructor_chain(cls: type) -> list[tuple[type, inspect.Signature]]:
+    """The ``__init__`` signatures a keyword argument of ``cls(...)`` can reach: ``cls``'s own, then, while the
+    current one takes ``**kwargs``, the next class of the MRO that defines ``__init__``."""
+    chain = []
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass) or klass is object:
+            continue
+        signature = inspect.signature(klass.__init__)
+        chain.append((klass, signature))
+        if not any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):
+            break
+    return chain
+
+
+def _format_default(value: Any) -> str:
+    if value is inspect.Parameter.empty:
+        return "required"
+    if isinstance(value, type):
+        return f"``{value.__name__}``"
+    if callable(value):
+        return f"``{getattr(value, '__name__', repr(value))}``"
+    return f"``{value!r}``"
+
+
+def _doc_of(name: str, classes: list[type]) -> tuple[str, str]:
+    for klass in classes:
+        text = docstring_params(klass).get(name)
+        if text:
+            return text, klass.__name__
+    return "", ""
+
+
+def _escape_cell(text: str) -> str:
+    return text.replace("|", "\\|") if text else "(no description)"
+
+
+def algorithm_options(cls: type) -> list[tuple[str, str, str, str]]:
+    """Rows (option, default, description, documented by) of every constructor option of ``cls``."""
+    from sb3_hpg.common.off_policy import AbstractSideOptions, HomomorphicOffPolicyMixin
+
+    classes = list(cls.__mro__)
+    tables: dict[str, dict[str, Any]] = getattr(cls, "default_tables", {}) or {}
+    rows, seen = [], set()
+    for _, signature in constructor_chain(cls):
+        for name, parameter in signature.parameters.items():
+            if name in SKIPPED_ARGUMENTS or name in seen or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+                continue
+            seen.add(name)
+            default = _format_default(parameter.default)
+            in_tables = [f"{table}: ``{values[name]!r}``" for table, values in tables.items() if name in values]
+            if in_tables:
+                default = "from ``defaults``: " + "; ".join(in_tables)
+            text, source = _doc_of(name, classes)
+            rows.append((name, default, text, source))
+    if issubclass(cls, HomomorphicOffPolicyMixin):
+        documented = docstring_params(AbstractSideOptions)
+        for field in dataclasses.fields(AbstractSideOptions):
+            if field.name in seen:
+                continue
+            seen.add(field.name)
+            rows.append((field.name, _format_default(field.default), documented.get(field.name, ""), "AbstractSideOptions"))
+    return rows
+
+
+def policy_options(cls: type) -> list[tuple[str, str, str, str]]:
+    """Rows (policy_kwargs key, default, description, documented by) of the algorithm's policies."""
+    aliases = cls.policy_aliases
+    base = aliases.get("MlpPolicy", aliases.get("CnnPolicy"))
+    rows, seen = [], set()
+    for _, signature in constructor_chain(base):
+        for name, parameter in signature.parameters.items():
+            if name in SKIPPED_ARGUMENTS or name in seen or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+                continue
+            seen.add(name)
+            defaults = []
+            for alias, policy in aliases.items():
+                for _, sig in constructor_chain(policy):
+                    if name in sig.parameters:
+                        defaults.append((alias, _format_default(sig.parameters[name].default)))
+                        break
+            if len({value for _, value in defaults}) > 1:
+                default = "; ".join(f"{alias}: {value}" for alias, value in defaults)
+            else:
+                default = defaults[0][1]
+            text, source = _doc_of(name, list(base.__mro__))
+            rows.append((name, default, text, source))
+    return rows
+
+
+def list_table(header: tuple[str, ...], rows: list[tuple[str, ...]], widths: str) -> list[str]:
+    lines = [".. list-table::", "   :header-rows: 1", f"   :widths: {widths}", "   :class: hpg-options", ""]
+    for row in [header, *rows]:
+        first, *rest = row
+        lines.append(f"   * - {_escape_cell(first)}")
+        lines.extend(f"     - {_escape_cell(cell)}" for cell in rest)
+    return lines
+
+
+class OptionsDirective(SphinxDirective):
+    """``.. hpg-options:: sb3_hpg.HomomorphicSAC``: every option of the algorithm in one place."""
+
+    required_arguments = 1
+
+    def run(self) -> list[nodes.Node]:
+        module_name, _, class_name = self.arguments[0].rpartition(".")
+        cls = getattr(importlib.import_module(module_name), class_name)
+        rows = [(f"``{name}``", default, text, source) for name, default, text, source in algorithm_options(cls)]
+        policy_rows = [(f"``{name}``", default, text, source) for name, default, text, source in policy_options(cls)]
+        header = ("option", "default", "description", "documented by")
+        lines = [
+            f"Keyword arguments of ``{class_name}(policy, env, ...)`` (generated from the signatures and docstrings):",
+            "",
+            *list_table(header, rows, "18 20 52 10"),
+            "",
+            f"``policy_kwargs`` of ``{class_name}``'s policies ({', '.join(f'``{a}``' for a in cls.policy_aliases)}):",
+            "",
+            *list_table(("key", "default", "description", "documented by"), policy_rows, "18 20 52 10"),
+        ]
+        return self._parse(lines)
+
+    def _parse(self, lines: list[str]) -> list[nodes.Node]:
+        container = nodes.container()
+        self.state.nested_parse(StringList(lines, source=f"<hpg-options {self.arguments[0]}>"), 0, container)
+        return container.children
+
+
+def _space(space: Any) -> str:
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Box):
+        return f"Box{tuple(space.shape)} {space.dtype}"
+    return str(space)
+
+
+def registry_spaces(cache_dir: Path) -> dict[str, dict[str, str]]:
+    """id -> {"observation", "action", "entry_point"} of every gymnasium id whose entry point is in hpg_envs.
+
+    DMC state, Rotate Suite and 3D Mountain Car envs are built (no rendering happens at construction); the DMC pixel
+    variants share one observation space, read from ``DMC-cartpole-swingup-pixels-v0``, and take their state twin's
+    action space. The result is cached under ``cache_dir``, keyed by the ids and the versions of the packages.
+    """
+    import gymnasium
+
+    import hpg_envs  # noqa: F401 (registers the ids)
+
+    ids = sorted(i for i, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("hpg_envs."))
+    versions = []
+    for package in ("dm_control", "mujoco", "gymnasium"):
+        try:
+            versions.append(importlib.import_module(package).__version__)
+        except (ImportError, AttributeError):
+            versions.append("?")
+    sources = sorted(Path(hpg_envs.__file__).parent.glob("*.py"))
+    digest = hashlib.sha256(json.dumps([ids, versions]).encode())
+    for source in sources:
+        digest.update(source.read_bytes())
+    cache = cache_dir / "hpg_env_spaces.json"
+    if cache.exists():
+        stored = json.loads(cache.read_text())
+        if stored.get("key") == digest.hexdigest():
+            return stored["spaces"]
+    result: dict[str, dict[str, str]] = {}
+    pixel_space = None
+    for env_id in ids:
+        spec = gymnasium.registry[env_id]
+        kwargs = spec.kwargs or {}
+        if str(spec.entry_point) == "hpg_envs.dmc:DMCEnv" and kwargs.get("pixels"):
+            continue
+        env = gymnasium.make(env_id)
+        result[env_id] = {"observation": _space(env.observation_space), "action": _space(env.action_space)}
+        env.close()
+    for env_id in ids:
+        spec = gymnasium.registry[env_id]
+        kwargs = spec.kwargs or {}
+        if str(spec.entry_point) == "hpg_envs.dmc:DMCEnv" and kwargs.get("pixels"):
+            if pixel_space is None:
+                env = gymnasium.make("DMC-cartpole-swingup-pixels-v0")
+                pixel_space = _space(env.observation_space)
+                env.close()
+            twin = hpg_envs.dmc_env_id(kwargs["domain"], kwargs["task"])
+            result[env_id] = {"observation": pixel_space, "action": result[twin]["action"]}
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"key": digest.hexdigest(), "spaces": result}))
+    return result
+
+
+class EnvTableDirective(SphinxDirective):
+    """``.. hpg-env-table::``: the registered hpg_envs ids with their spaces."""
+
+    def run(self) -> list[nodes.Node]:
+        import gymnasium
+
+        spaces = registry_spaces(Path(self.env.app.doctreedir))
+        dmc, others = [], []
+        for env_id, entry in spaces.items():
+            spec = gymnasium.registry[env_id]
+            kwargs = spec.kwargs or {}
+            if str(spec.entry_point) == "hpg_envs.dmc:DMCEnv":
+                if not kwargs.get("pixels"):
+                    pixel_id = env_id.replace("-v0", "-pixels-v0")
+                    dmc.append(
+                        (
+                            f"``{env_id}``",
+                            entry["observation"],
+                            f"``{pixel_id}``",
+                            spaces[pixel_id]["observation"],
+                            entry["action"],
+                        )
+                    )
+            else:
+                others.append((f"``{env_id}``", entry["observation"], entry["action"], f"``{spec.entry_point}``"))
+        lines = [
+            f"{len(spaces)} ids are registered: {2 * len(dmc)} dm_control ids ({len(dmc)} tasks, states and pixels) "
+            f"and {len(others)} others.",
+            "",
+            ".. rubric:: dm_control (``hpg_envs.dmc:DMCEnv``)",
+            "",
+            *list_table(("state id", "observation", "pixel id", "observation", "action"), dmc, "28 14 30 16 12"),
+            "",
+            ".. rubric:: Rotate Suite and 3D Mountain Car",
+            "",
+            *list_table(("id", "observation", "action", "entry point"), others, "30 25 15 30"),
+        ]
+        container = nodes.container()
+        self.state.nested_parse(StringList(lines, source="<hpg-env-table>"), 0, container)
+        return container.children
+
+
+class CliCommandsDirective(SphinxDirective):
+    """``.. hpg-cli-commands::``: the verbs of ``sb3-hpg`` with their one-line help."""
+
+    def run(self) -> list[nodes.Node]:
+        from sb3_hpg.cli import COMMANDS
+
+        rows = [(f":ref:`sb3-hpg {name} <cli-{name}>`", help_text) for name, (_, help_text) in COMMANDS.items()]
+        container = nodes.container()
+        lines = list_table(("command", "what it does"), rows, "25 75")
+        self.state.nested_parse(StringList(lines, source="<hpg-cli-commands>"), 0, container)
+        return container.children
+
+
+class ZooAlgosDirective(SphinxDirective):
+    """``.. hpg-zoo-algos::``: zoo name -> class of the algorithms added to rl-zoo3."""
+
+    def run(self) -> list[nodes.Node]:
+        from sb3_hpg.zoo.algos import HPG_ALGOS, ZOO_ALGOS
+
+        rows = [
+            (f"``{name}``", f"``sb3_hpg.{cls.__name__}``", "yes" if name in ZOO_ALGOS else "no")
+            for name, cls in HPG_ALGOS.items()
+        ]
+        container = nodes.container()
+        lines = list_table(("``--algo``", "class", "default yaml in ``zoo_hyperparams/``"), rows, "25 45 30")
+        self.state.nested_parse(StringList(lines, source="<hpg-zoo-algos>"), 0, container)
+        return container.children
+
+
+def setup(app: Sphinx) -> dict[str, Any]:
+    app.add_directive("hpg-options", OptionsDirective)
+    app.add_directive("hpg-env-table", EnvTableDirective)
+    app.add_directive("hpg-cli-commands", CliCommandsDirective)
+    app.add_directive("hpg-zoo-algos", ZooAlgosDirective)
+    return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
