@@ -36,6 +36,81 @@ def check_ent_coef(value: Any) -> None:
         raise ValueError(message)
 
 
+#: the values ``temperature_loss`` takes
+TEMPERATURE_LOSSES = ("log_alpha", "alpha")
+
+#: DrQ's tables of defaults (``defaults=``): the arguments left at ``None`` come from one of them.
+#: ``"drq"``: DrQ's published settings (its paper's table 1 and code), this class's behaviour before the tables.
+#: ``"authors"``: the DHPG authors' SAC agent as released (``agents/sac.py`` with ``cfgs/agent/sac.yaml`` and
+#: ``cfgs/config.yaml``), see the class docstring.
+DEFAULT_TABLES: dict[str, dict[str, Any]] = {
+    "drq": {
+        "learning_rate": 1e-3,
+        "buffer_size": 100_000,
+        "learning_starts": 1000,
+        "batch_size": 512,
+        "n_steps": 1,
+        "ent_coef": "auto_0.1",
+        "ent_coef_learning_rate": None,
+        "augment_images": None,
+        "target_actor": False,
+        "critic_loss_scale": 0.5,
+        "temperature_loss": "log_alpha",
+        "ent_coef_betas": (0.9, 0.999),
+        "target_encoder": True,
+    },
+    "authors": {
+        "learning_rate": 1e-4,
+        "buffer_size": 1_000_000,
+        "learning_starts": 2000,
+        "batch_size": 256,
+        "n_steps": 3,
+        "ent_coef": "auto_0.01",
+        "ent_coef_learning_rate": 0.1,
+        "augment_images": False,
+        "target_actor": False,
+        "critic_loss_scale": 1.0,
+        "temperature_loss": "alpha",
+        "ent_coef_betas": (0.5, 0.999),
+        "target_encoder": False,
+        "policy_kwargs": {
+            "net_arch": [256, 256],
+            "log_std_squash": "tanh",
+            "log_std_bounds": (-10.0, 2.0),
+            "weight_init": "orthogonal",
+        },
+    },
+}
+
+
+def check_ent_coef_betas(value: Any) -> tuple[float, float]:
+    """``ent_coef_betas``: Adam's (beta1, beta2) of the temperature optimiser, each in [0, 1)."""
+    try:
+        beta1, beta2 = (float(beta) for beta in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"ent_coef_betas must be a pair (beta1, beta2) of floats in [0, 1), got {value!r}") from None
+    if not (0.0 <= beta1 < 1.0 and 0.0 <= beta2 < 1.0):
+        raise ValueError(f"ent_coef_betas must be a pair (beta1, beta2) of floats in [0, 1), got {value!r}")
+    return beta1, beta2
+
+
+def check_drq_options(
+    target_actor: Any, critic_loss_scale: Any, temperature_loss: Any, target_encoder: Any
+) -> None:
+    """Validate DrQ's switches (bad values raise a ``ValueError`` naming the option and its allowed values)."""
+    for name, value in (("target_actor", target_actor), ("target_encoder", target_encoder)):
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be True or False, got {value!r}")
+    if (
+        isinstance(critic_loss_scale, bool)
+        or not isinstance(critic_loss_scale, numbers.Real)
+        or not (math.isfinite(critic_loss_scale) and critic_loss_scale > 0)
+    ):
+        raise ValueError(f"critic_loss_scale must be a finite float > 0, got {critic_loss_scale!r}")
+    if temperature_loss not in TEMPERATURE_LOSSES:
+        raise ValueError(f"temperature_loss must be one of {TEMPERATURE_LOSSES}, got {temperature_loss!r}")
+
+
 class SoftTarget(NamedTuple):
     """
     The soft n-step TD target of a batch and the next action it bootstrapped from.
@@ -75,12 +150,27 @@ class DrQ(EncodedOffPolicyMixin, SAC):
     ``[256, 256]``. The zoo file ``zoo_hyperparams/drq.yml`` uses the DHPG paper's shared table instead (as the paper
     did); README lists the differences.
 
+    Defaults: two tables (``defaults``, :data:`DEFAULT_TABLES`) fill the arguments left at ``None``; an argument given
+    always wins. ``"drq"`` (default) is the above. ``"authors"`` is the DHPG authors' SAC agent as released
+    (``agents/sac.py``, ``cfgs/agent/sac.yaml``, ``cfgs/config.yaml``), reproduced update for update
+    (``benchmarks/check_authors_reference.py --algo drq``): learning rate 1e-4, batch 256, replay 1e6, 2000 random
+    steps, 3-step returns, initial temperature 0.01 with learning rate 0.1, actor and targets every 2nd update,
+    tau 0.01, ``critic_loss_scale=1`` (``sum_j mse``), ``temperature_loss="alpha"`` with ``ent_coef_betas=(0.5, 0.999)``,
+    ``target_encoder=False``, no augmentation (their SAC reads states; on pixels this is their encoder path of
+    ``agents/stochastic_hpg.py`` with ``use_aug: false``), ``policy_kwargs`` ``net_arch=[256, 256]``,
+    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"``. Their SAC agent has no
+    target actor (their stochastic DHPG has one: ``HomomorphicSAC(defaults="authors")`` sets ``target_actor=True``
+    and ``ent_coef_betas=(0.9, 0.999)``, their ``stochastic_hpg.py``'s Adam defaults). Not reproduced: the phase of
+    the actor update (theirs on even environment steps from the first update, ours on every 2nd gradient step).
+
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed)
-    :param buffer_size: size of the replay buffer
-    :param learning_starts: steps of uniformly random actions before learning starts
-    :param batch_size: minibatch size of each gradient update
+    :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed;
+        ``None``: the table's)
+    :param buffer_size: size of the replay buffer (``None``: the table's)
+    :param learning_starts: steps of uniformly random actions before learning starts (SB3's warm-up: uniform actions,
+        no noise unless ``action_noise`` is given; ``None``: the table's)
+    :param batch_size: minibatch size of each gradient update (``None``: the table's)
     :param tau: soft update coefficient of the target critic and the target encoder
     :param gamma: discount factor
     :param train_freq: update the model every ``train_freq`` steps (int or ``(n, "step" | "episode")``)
@@ -90,9 +180,10 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         (default :class:`NStepFrameStackReplayBuffer`, storing each frame once)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer (``n_steps``/``gamma`` come from the algorithm)
     :param optimize_memory_usage: accepted as in SB3, without effect on the default buffer (it stores each frame once)
-    :param n_steps: n of the n-step return of the critic (1: plain TD, DrQ's)
-    :param ent_coef: entropy coefficient alpha (``"auto"``, ``"auto_<init>"`` or a float > 0)
-    :param ent_coef_learning_rate: learning rate of the learned temperature; ``None``: ``learning_rate``
+    :param n_steps: n of the n-step return of the critic (1: plain TD, DrQ's; ``None``: the table's)
+    :param ent_coef: entropy coefficient alpha (``"auto"``, ``"auto_<init>"`` or a float > 0; ``None``: the table's)
+    :param ent_coef_learning_rate: learning rate of the learned temperature; ``None``: the table's (``"drq"``:
+        ``learning_rate``)
     :param target_update_interval: the targets are Polyak-averaged every this many gradient steps
     :param policy_delay: the actor and the temperature are updated every this many gradient steps
     :param target_entropy: target entropy (``"auto"``: -|A|)
@@ -100,8 +191,24 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         default: 2 with augmentation, as DrQ, else 1)
     :param q_augmentations: M, the critic loss is the mean of the losses of M augmentations of o (images only;
         default: 2 with augmentation, as DrQ, else 1)
-    :param augment_images: DrQ random-shift augmentation; default on for image observations
+    :param augment_images: DrQ random-shift augmentation; ``None``: the table's (``"drq"``: on for image
+        observations; ``"authors"``: off)
     :param augmentation_pad: maximal shift in pixels
+    :param target_actor: ``False`` (DrQ's, SAC's): the TD target's a' ~ pi(. | s'); ``True``: a' from a Polyak-averaged
+        copy of the actor, ``actor_target`` (averaged with the critic target every ``target_update_interval``; in
+        HomomorphicSAC also the lifting loss's actual samples with ``lift_to="abstract"``); ``None``: the table's
+    :param critic_loss_scale: the TD loss of the twin critic is ``critic_loss_scale * sum_j mse(Q_j, y)``: 0.5 (DrQ's,
+        SB3's) or 1 (the authors'); it sets the weight of the TD loss against the losses stepped with it (the
+        subclasses' encoder and abstract-side losses); ``None``: the table's
+    :param temperature_loss: ``"log_alpha"`` (SB3's ``-log(alpha) (log pi + target_entropy)``) or ``"alpha"`` (the
+        authors' ``alpha (-log pi - target_entropy)``: the same sign, its gradient in log alpha scaled by alpha);
+        ``None``: the table's
+    :param ent_coef_betas: Adam's betas of the temperature optimiser(s) ((0.9, 0.999); the authors' SAC: (0.5, 0.999));
+        ``None``: the table's
+    :param target_encoder: ``True`` (DrQ's): the TD target reads a Polyak-averaged target encoder; ``False`` (the
+        authors', DrQ-v2's): the next observations go through the online encoder without gradient; ``None``: the
+        table's
+    :param defaults: the table of the arguments left at ``None``: ``"drq"`` or ``"authors"`` (see above)
     :param mixed_precision: ``None`` (fp32) or ``"bf16"``: the forward passes of each gradient step under bf16
         autocast, weights, losses and optimiser state in fp32 (needs bf16 hardware)
     :param use_sde: not supported
@@ -119,6 +226,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
+    default_tables: ClassVar[dict[str, dict[str, Any]]] = DEFAULT_TABLES
     policy: DrQPolicy
     #: whether K, M > 1 are allowed (the subclasses' own losses read one augmentation)
     _averages_augmentations: ClassVar[bool] = True
@@ -127,10 +235,10 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         self,
         policy: str | type[DrQPolicy],
         env: GymEnv | str,
-        learning_rate: float | Schedule = 1e-3,
-        buffer_size: int = 100_000,
-        learning_starts: int = 1000,
-        batch_size: int = 512,
+        learning_rate: float | Schedule | None = None,
+        buffer_size: int | None = None,
+        learning_starts: int | None = None,
+        batch_size: int | None = None,
         tau: float = 0.01,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
@@ -139,8 +247,8 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
-        n_steps: int = 1,
-        ent_coef: str | float = "auto_0.1",
+        n_steps: int | None = None,
+        ent_coef: str | float | None = None,
         ent_coef_learning_rate: float | Schedule | None = None,
         target_update_interval: int = 2,
         policy_delay: int = 2,
@@ -151,6 +259,12 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         augmentation_pad: int = 4,
         mixed_precision: str | None = None,
         check_finite: bool = True,
+        target_actor: bool | None = None,
+        critic_loss_scale: float | None = None,
+        temperature_loss: str | None = None,
+        ent_coef_betas: tuple[float, float] | None = None,
+        target_encoder: bool | None = None,
+        defaults: str = "drq",
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
@@ -162,6 +276,43 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        if not isinstance(defaults, str) or defaults not in DEFAULT_TABLES:
+            raise ValueError(f"defaults must be one of {tuple(DEFAULT_TABLES)}, got {defaults!r}")
+        table = DEFAULT_TABLES[defaults]
+        given = dict(
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            n_steps=n_steps,
+            ent_coef=ent_coef,
+            ent_coef_learning_rate=ent_coef_learning_rate,
+            augment_images=augment_images,
+            target_actor=target_actor,
+            critic_loss_scale=critic_loss_scale,
+            temperature_loss=temperature_loss,
+            ent_coef_betas=ent_coef_betas,
+            target_encoder=target_encoder,
+        )
+        resolved = {key: table[key] if value is None else value for key, value in given.items()}
+        learning_rate, buffer_size = resolved["learning_rate"], resolved["buffer_size"]
+        learning_starts, batch_size, n_steps = resolved["learning_starts"], resolved["batch_size"], resolved["n_steps"]
+        ent_coef, ent_coef_learning_rate = resolved["ent_coef"], resolved["ent_coef_learning_rate"]
+        augment_images, target_encoder = resolved["augment_images"], resolved["target_encoder"]
+        if "policy_kwargs" in table:
+            policy_kwargs = {**table["policy_kwargs"], **(policy_kwargs or {})}
+        if "defaults" not in self.__dict__:  # a subclass with its own tables has set its own
+            self.defaults = defaults
+        check_drq_options(
+            resolved["target_actor"], resolved["critic_loss_scale"], resolved["temperature_loss"], target_encoder
+        )
+        self.target_actor = resolved["target_actor"]
+        self.critic_loss_scale = float(resolved["critic_loss_scale"])
+        self.temperature_loss = resolved["temperature_loss"]
+        self.ent_coef_betas = check_ent_coef_betas(resolved["ent_coef_betas"])
+        #: the authors' tables also follow their agents' order of random draws (DrQ itself draws as theirs): a
+        #: reference run can then take the same draws; no other table changes its order
+        self._authors_draw_order = self.defaults == "authors"
         name = type(self).__name__
         env = self._check_env_spaces(env, verbose, name)
         if use_sde or use_sde_at_warmup:
@@ -219,13 +370,15 @@ class DrQ(EncodedOffPolicyMixin, SAC):
             augment_images=augment_images,
             augmentation_pad=augmentation_pad,
             mixed_precision=mixed_precision,
+            target_encoder=target_encoder,
             check_finite=check_finite,
         )
         if _init_setup_model:
             self._setup_model()
 
     def _algorithm_policy_kwargs(self) -> dict[str, Any]:
-        return {**super()._algorithm_policy_kwargs(), "use_sde": False}
+        return {**super()._algorithm_policy_kwargs(), "use_sde": False, "target_actor": self.target_actor}
+
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -241,8 +394,14 @@ class DrQ(EncodedOffPolicyMixin, SAC):
             )
         lr = self.learning_rate if self.ent_coef_learning_rate is None else self.ent_coef_learning_rate
         self.ent_coef_lr_schedule = lr if callable(lr) else FloatSchedule(lr)
+        if self.ent_coef_optimizer is not None and tuple(self.ent_coef_betas) != (0.9, 0.999):
+            self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=1.0, betas=tuple(self.ent_coef_betas))
         for optimizer in self._temperature_optimizers():
             update_learning_rate(optimizer, self.ent_coef_lr_schedule(1))
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self.actor_target = self.policy.actor_target
 
     # ------------------------------------------------------------------ temperature
 
@@ -293,7 +452,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         """
         target = self._soft_td_target(batch, data)
         q_values = self.policy.q_values(self.critic, batch.features, batch.actions)
-        critic_loss = 0.5 * self._td_loss(q_values, target.q_values)
+        critic_loss = self.critic_loss_scale * self._td_loss(q_values, target.q_values)
         if self.q_augmentations > 1:
             assert data is not None, "q_augmentations > 1 needs the raw batch"
             critic_loss = self._mean_over_q_augmentations(critic_loss, data, target.q_values)
@@ -320,9 +479,14 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         self, next_observations: th.Tensor, next_features: th.Tensor, batch: EncodedBatch
     ) -> SoftTarget:
         policy = self.policy
-        next_actor_features = policy.actor_features(next_observations, next_features)
-        mean, log_std = actor_distribution_from_features(self.actor, next_actor_features)
-        next_actions, next_log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std)
+        if self.actor_target is not None:  # target_actor=True: a' from the Polyak-averaged actor
+            actor = self.actor_target
+            next_actor_features = policy.actor_target_features(next_observations, next_features)
+        else:
+            actor = self.actor
+            next_actor_features = policy.actor_features(next_observations, next_features)
+        mean, log_std = actor_distribution_from_features(actor, next_actor_features)
+        next_actions, next_log_prob = actor.action_dist.log_prob_from_params(mean, log_std)
         next_log_prob = next_log_prob.reshape(-1, 1)
         next_q = th.cat(policy.q_values(self.critic_target, next_features, next_actions), dim=1)
         next_q = next_q.min(dim=1, keepdim=True)[0] - self._ent_coef() * next_log_prob
@@ -336,7 +500,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         total = critic_loss
         for _ in range(self.q_augmentations - 1):
             features = self.policy.critic_features(random_shift(data.observations, self.augmentation_pad))
-            total = total + 0.5 * self._td_loss(
+            total = total + self.critic_loss_scale * self._td_loss(
                 self.policy.q_values(self.critic, features, data.actions), target_q_values
             )
         return total / self.q_augmentations
@@ -365,7 +529,12 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         q_pi = th.cat(self.policy.q_values(self.critic, states, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
         losses = dict(actor_loss=(self._ent_coef() * log_prob - q_pi).mean(), entropy=-log_prob.mean().detach())
         if self.ent_coef_optimizer is not None:
-            losses["ent_coef_loss"] = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
+            if self.temperature_loss == "alpha":  # the authors': the gradient in log alpha is scaled by alpha
+                losses["ent_coef_loss"] = (
+                    self.log_ent_coef.exp() * (-log_prob.detach() - self.target_entropy)
+                ).mean()
+            else:
+                losses["ent_coef_loss"] = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
         losses.update(_states=states, _actor_features=actor_features, _actions=actions_pi, _log_prob=log_prob)
         return losses
 
@@ -390,4 +559,4 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         logs["ent_coef"].append(self._ent_coef().detach())
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), *self._excluded_encoded_save_params()]
+        return [*super()._excluded_save_params(), *self._excluded_encoded_save_params(), "actor_target"]

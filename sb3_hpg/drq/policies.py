@@ -1,5 +1,6 @@
 """Policies of DrQ (SAC with a critic-trained encoder and DrQ's image augmentation)."""
 
+import math
 from typing import Any, ClassVar
 
 import torch as th
@@ -10,14 +11,81 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACP
 from torch import nn
 
 from sb3_hpg.common.policies import EncodedPolicyMixin, check_observation_space, default_optimizer_kwargs
-from sb3_hpg.common.torch_layers import DrQv2Encoder
+from sb3_hpg.common.torch_layers import DrQv2Encoder, orthogonal_init
+
+#: how the actor's raw log-SD output is bounded (``log_std_squash``)
+LOG_STD_SQUASHES = ("clamp", "tanh")
+#: initialisations of the policy's networks (``weight_init``)
+WEIGHT_INITS = ("default", "orthogonal")
+
+
+def squash_log_std(log_std: th.Tensor, squash: str = "clamp", bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX)) -> th.Tensor:
+    """
+    Bound a raw log-SD output: ``"clamp"`` (SB3's SAC) clamps it to ``bounds``; ``"tanh"`` (SAC-AE's, the DHPG
+    authors' ``StochasticActor``) maps it smoothly, ``lo + 0.5 (hi - lo) (tanh(x) + 1)``.
+    """
+    low, high = bounds
+    if squash == "tanh":
+        return low + 0.5 * (high - low) * (th.tanh(log_std) + 1)
+    return th.clamp(log_std, low, high)
 
 
 def actor_distribution_from_features(actor: Actor, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-    """Mean and log-SD of the (pre-tanh) Gaussian of an SB3 SAC ``Actor`` on already extracted features."""
+    """Mean and log-SD of the (pre-tanh) Gaussian of an SB3 SAC ``Actor`` on already extracted features (the log-SD
+    bounded as the actor's ``log_std_squash`` says: SB3's clamp for a plain ``Actor``)."""
     latent_pi = actor.latent_pi(features)
     mean, log_std = actor.mu(latent_pi).float(), actor.log_std(latent_pi).float()  # type: ignore[operator]
-    return mean, th.clamp(log_std, LOG_STD_MIN, LOG_STD_MAX)
+    squash = getattr(actor, "log_std_squash", "clamp")
+    return mean, squash_log_std(log_std, squash, getattr(actor, "log_std_bounds", (LOG_STD_MIN, LOG_STD_MAX)))
+
+
+class DrQActor(Actor):
+    """
+    SB3's SAC ``Actor`` with a choice of how its log-SD is bounded, in training and when acting.
+
+    :param log_std_squash: ``"clamp"`` (SB3's) or ``"tanh"`` (see :func:`squash_log_std`)
+    :param log_std_bounds: (lo, hi) of the log-SD
+    :param kwargs: the arguments of SB3's ``Actor``
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        log_std_squash: str = "clamp",
+        log_std_bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX),
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self.log_std_squash = log_std_squash
+        self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
+
+    def get_action_dist_params(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
+        if self.use_sde or (self.log_std_squash, self.log_std_bounds) == ("clamp", (LOG_STD_MIN, LOG_STD_MAX)):
+            return super().get_action_dist_params(obs)  # type: ignore[arg-type]
+        features = self.extract_features(obs, self.features_extractor)
+        latent_pi = self.latent_pi(features)
+        mean = self.mu(latent_pi)
+        return mean, squash_log_std(self.log_std(latent_pi), self.log_std_squash, self.log_std_bounds), {}  # type: ignore[operator]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {
+            **super()._get_constructor_parameters(),
+            "log_std_squash": self.log_std_squash,
+            "log_std_bounds": self.log_std_bounds,
+        }
+
+
+def check_log_std_options(squash: str, bounds: Any) -> tuple[float, float]:
+    """Validate ``log_std_squash`` and ``log_std_bounds``; returns the bounds as floats."""
+    if squash not in LOG_STD_SQUASHES:
+        raise ValueError(f"log_std_squash must be one of {LOG_STD_SQUASHES}, got {squash!r}")
+    try:
+        low, high = (float(value) for value in bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"log_std_bounds must be a pair (lo, hi) of floats with lo < hi, got {bounds!r}") from None
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise ValueError(f"log_std_bounds must be a pair (lo, hi) of finite floats with lo < hi, got {bounds!r}")
+    return low, high
 
 
 def sample_squashed(mean: th.Tensor, log_std: th.Tensor, n_samples: int) -> th.Tensor:
@@ -51,6 +119,15 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
     :param n_critics: Number of Q networks
     :param share_features_extractor: One encoder for actor and critic, trained by the critic (default); ``False``:
         the actor has its own encoder, trained by the actor loss (SB3's meaning)
+    :param log_std_squash: how the actors' log-SD output is bounded: ``"clamp"`` (default, SB3's: clamped to
+        ``log_std_bounds``) or ``"tanh"`` (the DHPG authors' and SAC-AE's ``lo + 0.5 (hi - lo) (tanh(x) + 1)``: a zero
+        output is the midpoint, SD exp(-4) = 0.018 for (-10, 2), where the clamp gives SD 1)
+    :param log_std_bounds: (lo, hi) of the actors' log-SD (default SB3's (-20, 2); the authors': (-10, 2))
+    :param weight_init: ``"default"`` (PyTorch's initialisation of SB3's actor and critic) or ``"orthogonal"`` (the
+        authors' ``utils.weight_init``: orthogonal weights and zero biases for every Linear layer of the actor(s) and
+        critic; the pixel encoder is orthogonal either way)
+    :param target_actor: a Polyak-averaged copy of the actor, ``actor_target`` (averaged with the critic target),
+        built only when ``True`` (set by the algorithm)
     """
 
     #: the encoder when ``features_extractor_class`` is not given
@@ -76,7 +153,19 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = True,
+        log_std_squash: str = "clamp",
+        log_std_bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX),
+        weight_init: str = "default",
+        target_actor: bool = False,
     ) -> None:
+        self.log_std_bounds = check_log_std_options(log_std_squash, log_std_bounds)
+        self.log_std_squash = log_std_squash
+        if weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
+        self.weight_init = weight_init
+        if not isinstance(target_actor, bool):
+            raise ValueError(f"target_actor must be True or False, got {target_actor!r}")
+        self.target_actor = target_actor
         check_observation_space(observation_space, self.algorithm_name)
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"{self.algorithm_name} needs a continuous (Box) action space, got {action_space}")
@@ -104,12 +193,46 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
             share_features_extractor=share_features_extractor,
         )
 
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DrQActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return DrQActor(**actor_kwargs, **self.actor_squash_kwargs()).to(self.device)
+
+    def actor_squash_kwargs(self) -> dict[str, Any]:
+        """The log-SD options of every actor of the policy (the abstract actor's too)."""
+        return dict(log_std_squash=self.log_std_squash, log_std_bounds=self.log_std_bounds)
+
     def _build(self, lr_schedule: Schedule) -> None:
         self._build_sac_actor_critic(lr_schedule)
+        if self.weight_init == "orthogonal":
+            for module in (self.actor.latent_pi, self.actor.mu, self.actor.log_std, *self.critic.q_networks):
+                module.apply(orthogonal_init)
+            self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_target: DrQActor | None = None
+        if self.target_actor:
+            shared = self.share_features_extractor
+            self.actor_target = self.make_actor(
+                features_extractor=self.critic_target.features_extractor if shared else None
+            )
+            for name in ("latent_pi", "mu", "log_std", *(() if shared else ("features_extractor",))):
+                getattr(self.actor_target, name).load_state_dict(getattr(self.actor, name).state_dict())
+            self.actor_target.set_training_mode(False)
+
+    def target_network_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        pairs = super().target_network_pairs()
+        if getattr(self, "actor_target", None) is not None:
+            pairs = [*pairs, (self.actor, self.actor_target)]
+        return pairs
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = {key: value for key, value in super()._get_constructor_parameters().items() if key != "use_sde"}
-        return {**data, "share_features_extractor": self.share_features_extractor}
+        return {
+            **data,
+            "share_features_extractor": self.share_features_extractor,
+            "log_std_squash": self.log_std_squash,
+            "log_std_bounds": self.log_std_bounds,
+            "weight_init": self.weight_init,
+            "target_actor": self.target_actor,
+        }
 
 
 MlpPolicy = DrQPolicy
