@@ -428,6 +428,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         self._n_updates += 1
         batch = self._encode_batch(data)
         with record_function("drq/critic_losses"), self._autocast():
+            self._before_critic_loss(batch, logs)
             critic_loss, q_values, target = self._critic_loss(batch, data)
             extra_loss = self._critic_side_losses(batch, target, q_values, logs)
         self._step_critics(critic_loss if extra_loss is None else critic_loss + extra_loss)
@@ -511,6 +512,9 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         """The losses a subclass steps together with the critic's (its models' optimisers:
         ``_critic_side_optimizers``); ``None``: none."""
         return None
+
+    def _before_critic_loss(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        """Called before the critic loss of each gradient step (subclasses: losses that draw before the TD target)."""
 
     def _after_critic_step(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         """Called after the critic step of each gradient step (subclasses: diagnostics)."""

@@ -8,7 +8,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.sac.policies import Actor
 from torch.profiler import record_function
 
-from sb3_hpg.common.homomorphism import fraction_outside_image, gradient_norm_ratio
+from sb3_hpg.common.homomorphism import HomomorphismLosses, fraction_outside_image, gradient_norm_ratio
 from sb3_hpg.common.off_policy import AbstractSideOptions, CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
 from sb3_hpg.common.type_aliases import TrainLogs
 from sb3_hpg.drq.algo import DrQ, SoftTarget, check_ent_coef
@@ -34,6 +34,8 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "tau": 0.01,
         "target_update_interval": 2,
         "policy_delay": 2,
+        "lift_to": "both",
+        "lifting_coef": 1.0,
     },
     "states": {
         "learning_rate": 3e-4,
@@ -44,12 +46,52 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "tau": 0.005,
         "target_update_interval": 1,
         "policy_delay": 1,
+        "lift_to": "both",
+        "lifting_coef": 1.0,
+    },
+    # the authors' stochastic DHPG as released (agents/stochastic_hpg.py, cfgs/agent/stochastichpg.yaml,
+    # cfgs/config.yaml): see the class docstring
+    "authors": {
+        "learning_rate": 1e-4,
+        "n_steps": 3,
+        "ent_coef": "auto_0.01",
+        "ent_coef_learning_rate": 0.1,
+        "lifting_samples": 100,
+        "tau": 0.01,
+        "target_update_interval": 2,
+        "policy_delay": 2,
+        "lift_to": "abstract",
+        "lifting_coef": 100.0,
+        "lifting_reduction": "mean",
+        "abstract_actor_update": "after",
+        "target_actor": True,
+        "critic_loss_scale": 1.0,
+        "temperature_loss": "alpha",
+        "ent_coef_betas": (0.9, 0.999),
+        "target_encoder": False,
+        "augment_images": False,
+        "abstract_critic_update": "after",
+        "detach_abstract_critic_inputs": True,
+        "lax_distance": "authors",
+        "model_targets": "n_step",
+        "lax_transition_weight": "discount",
+        "policy_kwargs": {
+            "net_arch": [256, 256],
+            "homomorphism_net_arch": [256, 256],
+            "abstract_state_dim": 50,
+            "log_std_squash": "tanh",
+            "log_std_bounds": (-10.0, 2.0),
+            "weight_init": "orthogonal",
+            "transition_sigma": "sigmoid",
+        },
     },
 }
 
 LIFT_TO = ("both", "abstract")
 ABSTRACT_POLICIES = ("separate", "pushforward")
 HPG_UPDATES = ("sum", "hpg_only")
+LIFTING_REDUCTIONS = ("sum", "mean")
+ABSTRACT_ACTOR_UPDATES = ("joint", "after")
 
 
 class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
@@ -106,6 +148,26 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     the paper's table measured far behind SB3's SAC on state tasks (``benchmarks/RESULTS.md``, "Issue 22").
     Both: ``buffer_size=1e6``, ``learning_starts=2000``, ``batch_size=256``, one augmentation (K = M = 1).
 
+    ``"authors"`` is the authors' stochastic DHPG **as released** (``agents/stochastic_hpg.py`` with
+    ``cfgs/agent/stochastichpg.yaml`` and ``cfgs/config.yaml``), reproduced update for update
+    (``benchmarks/check_authors_reference.py --algo hpg_sac``): the paper table's values above plus
+    ``lift_to="abstract"`` (their default ``hpg_update_type: double``: the lifting loss moves pi_bar only, so the
+    acting policy is SAC plus auxiliary losses: SPEC section 6 lists it as a defect; ``lift_to="both"`` with this
+    table is the paper's algorithm 1, its actual samples then from the online actor), ``lifting_coef=100`` with
+    ``lifting_reduction="mean"``, ``abstract_actor_update="after"``, ``target_actor=True``, ``critic_loss_scale=1``,
+    ``temperature_loss="alpha"`` (Adam betas (0.9, 0.999), their Adam defaults), ``target_encoder=False``,
+    ``augment_images=False`` (their default yaml; ``stochastichpg_aug.yaml`` sets ``use_aug: true``: pass
+    ``augment_images=True``), ``abstract_critic_update="after"``, ``detach_abstract_critic_inputs=True``,
+    ``lax_distance="authors"``, ``model_targets="n_step"``, ``lax_transition_weight="discount"``, and ``policy_kwargs``
+    ``net_arch=[256, 256]``, ``homomorphism_net_arch=[256, 256]``, ``abstract_state_dim=50``,
+    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"``,
+    ``transition_sigma="sigmoid"``. Under this table the random draws follow their order (the homomorphism losses
+    before the TD target, the K lifting samples batch-major), so that a reference run takes the same draws.
+    ``abstract_side=False`` with it is ``DrQ(defaults="authors", target_actor=True, ent_coef_betas=(0.9, 0.999))``
+    bit for bit (their SAC agent, ``DrQ``'s ``"authors"``, has no target actor and Adam beta1 0.5 for alpha). Not
+    reproduced: the phase of the actor update (theirs on even environment steps from the first update, ours on
+    every 2nd gradient step).
+
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: learning rate of every network optimiser (a schedule of the remaining progress is allowed;
@@ -123,20 +185,32 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     :param abstract_target_entropy: target entropy of the abstract policy (``"auto"``: -|A_bar|)
     :param abstract_policy: ``"separate"`` (a pi_bar network and the lifting loss) or ``"pushforward"``
         (pi_bar = pi_up pushed through g; see above)
-    :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"`` (``"separate"`` only)
+    :param lift_to: which policies the lifting loss updates: ``"both"`` or ``"abstract"`` (``"separate"`` only;
+        ``None``: the table's, ``"both"`` paper and states, ``"abstract"`` authors)
+    :param lifting_reduction: the lifting loss over abstract action dimensions: ``"sum"`` (default) or ``"mean"`` (the
+        authors': ``F.mse_loss`` of the means plus of the SDs, so their weight 100 is 100 / |A_bar| of ours with
+        ``"sum"``); ``None``: the table's
+    :param abstract_actor_update: ``"joint"`` (default): one backward and one step of both actors and temperatures;
+        ``"after"`` (the authors'): pi_bar's loss and the lifting loss are computed and stepped after the acting
+        policy's and the temperature's step (pi_bar's entropy term uses the stepped alpha; with ``lift_to="both"``
+        the acting policy takes a second Adam step on the lifting loss; the actor-gradient diagnostics are not
+        logged); ``None``: the table's
     :param hpg_update: ``"sum"`` (SAC actor loss + the abstract side for the acting policy) or ``"hpg_only"``
         (the abstract side only: lifting, or with ``"pushforward"`` -Q_bar and the entropy term)
     :param lifting_coef: weight of the lifting loss (``"separate"`` only; the paper uses 100, which measured far
-        behind weight 1 here)
+        behind weight 1 here; ``None``: the table's, 1 paper and states, 100 authors)
     :param lifting_samples: K, samples per state of each policy in the lifting loss (``"separate"`` only;
         ``None``: the table's, 100 paper / 10 states)
-    :param defaults: the table of the arguments left at ``None``: ``"paper"``, ``"states"`` or ``"auto"`` (``"paper"``
-        for image observations, ``"states"`` otherwise; see above)
+    :param defaults: the table of the arguments left at ``None``: ``"paper"``, ``"states"``, ``"authors"`` or ``"auto"``
+        (``"paper"`` for image observations, ``"states"`` otherwise; see above). A table's other entries (DrQ's options,
+        the abstract side's, ``policy_kwargs``) fill what is not given
     :param kwargs: the options of the abstract side (:class:`~sb3_hpg.common.off_policy.AbstractSideOptions`:
         ``abstract_side``, ``lax_loss_coef``, ``transition_loss_coef``, ``reward_loss_coef``,
         ``lax_transition_weight``, ``single_critic``, ``detach_abstract_critic_inputs``, ``action_spread_coef``,
-        ``action_spread_target``, ``diagnostics_interval``) and the arguments of :class:`~sb3_hpg.DrQ` (``tau``,
-        ``gamma``, ``train_freq``, ``gradient_steps``, ``policy_delay`` (both actors, the lifting loss and the
+        ``action_spread_target``, ``diagnostics_interval``, ``abstract_critic_update`` (``"after"``: implemented here,
+        not with ``single_critic``), ``lax_distance``, ``model_targets``) and the arguments of :class:`~sb3_hpg.DrQ` (``tau``,
+        ``gamma``, ``train_freq``, ``gradient_steps``, ``target_actor``, ``critic_loss_scale``, ``temperature_loss``,
+        ``ent_coef_betas`` (the abstract temperature's too), ``target_encoder``, ``policy_delay`` (both actors, the lifting loss and the
         temperatures), ``target_update_interval`` (these three: the table's when not given), ``target_entropy``, ``augment_images``, ``augmentation_pad``,
         ``mixed_precision``, ``policy_kwargs`` (``abstract_state_dim``, ``abstract_action_dim``, ...), ``verbose``,
         ``seed``, ``device``, ...)
@@ -161,10 +235,12 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         abstract_ent_coef: str | float = "shared",
         abstract_target_entropy: str | float = "auto",
         abstract_policy: str = "separate",
-        lift_to: str = "both",
+        lift_to: str | None = None,
         hpg_update: str = "sum",
-        lifting_coef: float = 1.0,
+        lifting_coef: float | None = None,
         lifting_samples: int | None = None,
+        lifting_reduction: str | None = None,
+        abstract_actor_update: str | None = None,
         defaults: str = "auto",
         **kwargs: Any,
     ):
@@ -175,13 +251,31 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
             ent_coef=ent_coef,
             ent_coef_learning_rate=ent_coef_learning_rate,
             lifting_samples=lifting_samples,
+            lift_to=lift_to,
+            lifting_coef=lifting_coef,
+            lifting_reduction=lifting_reduction,
+            abstract_actor_update=abstract_actor_update,
         )
+        table = {**{"lifting_reduction": "sum", "abstract_actor_update": "joint"}, **table}
         resolved = {name: table[name] if value is None else value for name, value in given.items()}
         learning_rate, n_steps, ent_coef = resolved["learning_rate"], resolved["n_steps"], resolved["ent_coef"]
         ent_coef_learning_rate, lifting_samples = resolved["ent_coef_learning_rate"], resolved["lifting_samples"]
-        for name in ("tau", "target_update_interval", "policy_delay"):
-            kwargs.setdefault(name, table[name])
+        lift_to, lifting_coef = resolved["lift_to"], resolved["lifting_coef"]
+        lifting_reduction, abstract_actor_update = resolved["lifting_reduction"], resolved["abstract_actor_update"]
+        # the rest of the table (DrQ's options, the abstract side's, policy_kwargs) where not given
+        self._fill_from_table({name: value for name, value in table.items() if name not in given}, kwargs)
         self.defaults = defaults
+        if lifting_reduction not in LIFTING_REDUCTIONS:
+            raise ValueError(f"lifting_reduction must be one of {LIFTING_REDUCTIONS}, got {lifting_reduction!r}")
+        if abstract_actor_update not in ABSTRACT_ACTOR_UPDATES:
+            raise ValueError(
+                f"abstract_actor_update must be one of {ABSTRACT_ACTOR_UPDATES}, got {abstract_actor_update!r}"
+            )
+        if abstract_actor_update == "after" and abstract_policy != "separate":
+            raise ValueError(
+                "Inconsistent hyper-parameters: abstract_actor_update='after' steps the abstract policy network after "
+                "the acting policy; abstract_policy='pushforward' has none (use abstract_actor_update='joint')."
+            )
         if abstract_policy not in ABSTRACT_POLICIES:
             raise ValueError(f"abstract_policy must be one of {ABSTRACT_POLICIES}, got {abstract_policy!r}")
         if abstract_policy == "pushforward" and lift_to != "both":
@@ -212,6 +306,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         self._check_abstract_ent_coef(abstract_ent_coef)
         options = AbstractSideOptions.pop_from(kwargs)
         options.check_hpg_update(hpg_update)
+        if options.abstract_critic_update == "after" and options.single_critic and options.abstract_side:
+            raise ValueError(
+                "Inconsistent hyper-parameters: abstract_critic_update='after' steps the abstract critic on its own; "
+                "with single_critic=True it is the actual critic (use abstract_critic_update='joint')."
+            )
         init_setup_model = kwargs.pop("_init_setup_model", True)
         # the algorithm's own options first: DrQ's __init__ checks them against policy_kwargs
         self.abstract_ent_coef = abstract_ent_coef
@@ -221,6 +320,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         self.hpg_update = hpg_update
         self.lifting_coef = float(lifting_coef)
         self.lifting_samples = int(lifting_samples)
+        self.lifting_reduction = lifting_reduction
+        self.abstract_actor_update = abstract_actor_update
         self._init_homomorphic(options, batch_size)
         super().__init__(
             policy,
@@ -253,6 +354,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._pending_g_image: th.Tensor | None = None
+        self._pending_homomorphism: tuple[HomomorphismLosses, th.Tensor] | None = None
+        self._critic_step_cache: tuple[SoftTarget, th.Tensor] | None = None
         self.log_abstract_ent_coef: th.Tensor | None = None
         self.abstract_ent_coef_optimizer: th.optim.Optimizer | None = None
         if not self.abstract_side:
@@ -265,7 +368,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
             init_value = float(self.abstract_ent_coef.split("_")[1]) if "_" in self.abstract_ent_coef else 1.0
             self.log_abstract_ent_coef = th.log(th.full((1,), init_value, device=self.device)).requires_grad_(True)
             self.abstract_ent_coef_optimizer = th.optim.Adam(
-                [self.log_abstract_ent_coef], lr=self.ent_coef_lr_schedule(1)
+                [self.log_abstract_ent_coef], lr=self.ent_coef_lr_schedule(1), betas=tuple(self.ent_coef_betas)
             )
         elif self.abstract_ent_coef != "shared":
             self.abstract_ent_coef_tensor = th.tensor(float(self.abstract_ent_coef), device=self.device)
@@ -306,55 +409,152 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         critic_loss, q_values, target = self._critic_loss(batch)
         return self._abstract_critic_losses(batch, target, q_values)._replace(critic=critic_loss)
 
+    def _before_critic_loss(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        # the authors' order of draws: the homomorphism losses (permutation, reward-model sample) before the TD target
+        if self.abstract_side and self._authors_draw_order:
+            self._pending_homomorphism = self._homomorphism_losses(batch)
+
+    def _take_homomorphism_losses(self, batch: EncodedBatch) -> tuple[HomomorphismLosses, th.Tensor]:
+        pending, self._pending_homomorphism = self._pending_homomorphism, None
+        return self._homomorphism_losses(batch) if pending is None else pending
+
     def _critic_side_losses(
         self, batch: EncodedBatch, target: SoftTarget, q_values: tuple[th.Tensor, ...], logs: TrainLogs
     ) -> th.Tensor | None:
         if not self.abstract_side:
             return None
+        if self.abstract_critic_update == "after":  # the abstract critic steps on its own after this step
+            parts, total = self._take_homomorphism_losses(batch)
+            self._log_homomorphism_losses(parts, total, logs)
+            self._critic_step_cache = (target, q_values[0].detach())
+            return total
         losses = self._abstract_critic_losses(batch, target, q_values)
         self._log_critic_losses(losses, logs)
         return losses.homomorphism + losses.abstract_critic
+
+    def _abstract_td_target(
+        self, batch: EncodedBatch, target: SoftTarget, next_abstract_states: th.Tensor
+    ) -> th.Tensor:
+        """
+        The abstract soft n-step target (call without gradient): a_bar' ~ pi_bar_targ(. | f(s')) ("separate"), or
+        a_bar' = g(s', a') with the acting policy's a' and entropy bonus ("pushforward": the actual target mapped
+        through h).
+        """
+        if self.abstract_actor_target is None:
+            next_abstract_actions = self.homomorphism.encode_action(batch.next_features, target.next_actions)
+            next_abstract_entropy_bonus = -self._ent_coef() * target.next_log_prob
+        else:
+            next_abstract_actions, next_abstract_log_prob = self._abstract_action_log_prob(
+                self.abstract_actor_target, next_abstract_states
+            )
+            next_abstract_entropy_bonus = -self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
+        next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
+        next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0] + next_abstract_entropy_bonus
+        return batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
 
     def _abstract_critic_losses(
         self, batch: EncodedBatch, target: SoftTarget, q_values: tuple[th.Tensor, ...]
     ) -> CriticLosses:
         """
-        The homomorphism losses and the abstract SAC critic loss, stepped with the critic's: the abstract soft
-        n-step target uses a_bar' ~ pi_bar_targ(. | f(s')) ("separate"), or a_bar' = g(s', a') with the acting
-        policy's a' and entropy bonus ("pushforward": the actual target mapped through h).
+        The homomorphism losses and the abstract SAC critic loss, stepped with the critic's
+        (``abstract_critic_update="joint"``; the target: :meth:`_abstract_td_target`).
         """
         with th.no_grad():
             next_abstract_states = self.homomorphism.encode_state(batch.next_features)
-            if self.abstract_actor_target is None:
-                next_abstract_actions = self.homomorphism.encode_action(batch.next_features, target.next_actions)
-                next_abstract_entropy_bonus = -self._ent_coef() * target.next_log_prob
-            else:
-                next_abstract_actions, next_abstract_log_prob = self._abstract_action_log_prob(
-                    self.abstract_actor_target, next_abstract_states
-                )
-                next_abstract_entropy_bonus = -self._abstract_ent_coef() * next_abstract_log_prob.reshape(-1, 1)
-            next_abstract_q = th.cat(self.abstract_critic_target(next_abstract_states, next_abstract_actions), dim=1)
-            next_abstract_q = next_abstract_q.min(dim=1, keepdim=True)[0] + next_abstract_entropy_bonus
-            target_abstract_q = batch.rewards + (1 - batch.dones) * batch.discounts * next_abstract_q
-        homomorphism_losses, homomorphism_loss = self._homomorphism_losses(batch)
+            target_abstract_q = self._abstract_td_target(batch, target, next_abstract_states)
+        homomorphism_losses, homomorphism_loss = self._take_homomorphism_losses(batch)
         current_abstract_q = self._current_abstract_q_values(homomorphism_losses)
         return CriticLosses(
-            abstract_critic=0.5 * self._td_loss(current_abstract_q, target_abstract_q),
+            abstract_critic=self.critic_loss_scale * self._td_loss(current_abstract_q, target_abstract_q),
             homomorphism=homomorphism_loss,
             homomorphism_parts=homomorphism_losses,
             q_values=q_values[0],
             abstract_q_values=current_abstract_q[0],
         )
 
+    def _abstract_critic_step(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        """
+        ``abstract_critic_update="after"`` (the authors'): one step of Q_bar alone, after the critic-and-homomorphism
+        step, on f(s), g(s, a) and f(s') of the stepped f and g, detached (s, s' the features of this batch).
+        """
+        assert self._critic_step_cache is not None, "the critic step comes first"
+        target, q_values = self._critic_step_cache
+        self._critic_step_cache = None
+        with record_function("dhpg/abstract_critic_step"), self._autocast():
+            with th.no_grad():
+                states = batch.features.detach()
+                abstract_states, abstract_actions = self.homomorphism(states, batch.actions)
+                next_abstract_states = self.homomorphism.encode_state(batch.next_features)
+                target_abstract_q = self._abstract_td_target(batch, target, next_abstract_states)
+            current_abstract_q = self.abstract_critic(abstract_states, abstract_actions)
+            loss = self.critic_loss_scale * self._td_loss(current_abstract_q, target_abstract_q)
+        optimizer = self.abstract_critic.optimizer
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        error, normalised_error = self._value_equivalence(q_values, current_abstract_q[0].detach())
+        logs["abstract_critic_loss"].append(loss.detach())
+        logs["value_equivalence_abs_error"].append(error)
+        logs["value_equivalence_error"].append(normalised_error)
+
+    def _critic_side_optimizers(self) -> list[th.optim.Optimizer]:
+        optimizers = self._homomorphic_optimizers()
+        if self.abstract_side and self.abstract_critic_update == "after":  # stepped on its own
+            optimizers = [opt for opt in optimizers if opt is not self.abstract_critic.optimizer]
+        return optimizers
+
+    def _update_learning_rates(self) -> None:
+        super()._update_learning_rates()
+        if self.abstract_side and self.abstract_critic_update == "after":
+            self._update_learning_rate([self.abstract_critic.optimizer])
+
     def _after_critic_step(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         if self._diagnostics_due():  # the actor-side diagnostics wait for the next actor update
             self._pending_g_image = self._log_map_diagnostics(batch, logs)
+        if self.abstract_side and self.abstract_critic_update == "after":
+            self._abstract_critic_step(batch, logs)
 
     def _update_actors(self, batch: EncodedBatch, logs: TrainLogs) -> None:
-        super()._update_actors(batch, logs)
+        if self.abstract_side and self.abstract_actor_update == "after":
+            self._update_actors_in_turn(batch, logs)
+        else:
+            super()._update_actors(batch, logs)
         if self.abstract_actor is not None:
             logs["abstract_ent_coef"].append(self._abstract_ent_coef().detach())
         self._pending_g_image = None
+
+    def _update_actors_in_turn(self, batch: EncodedBatch, logs: TrainLogs) -> None:
+        """
+        ``abstract_actor_update="after"`` (the authors'): one step of the acting policy and its temperature (DrQ's
+        losses), then one step of pi_bar (and of its temperature, and with ``lift_to="both"`` a second step of the
+        acting policy) on the abstract SAC loss plus the lifting loss, computed after the first step: pi_bar's
+        entropy term uses the stepped alpha.
+        """
+        with self._autocast():
+            losses = DrQ._actor_losses(self, batch)
+        acting = [self.actor.optimizer, *DrQ._temperature_optimizers(self)]
+        for optimizer in acting:
+            optimizer.zero_grad(set_to_none=True)
+        (losses["actor_loss"] + losses.get("ent_coef_loss", 0.0)).backward()
+        for optimizer in acting:
+            optimizer.step()
+        with self._autocast():
+            abstract = self._abstract_side_losses(batch, losses, gradient_diagnostics=False)
+        second = [self.abstract_actor.optimizer]
+        if self.abstract_ent_coef_optimizer is not None:
+            second.append(self.abstract_ent_coef_optimizer)
+        if self.lift_to == "both":
+            second.append(self.actor.optimizer)
+        for optimizer in second:
+            optimizer.zero_grad(set_to_none=True)
+        loss = abstract["abstract_actor_loss"] + self.lifting_coef * abstract["lifting_loss"]
+        (loss + abstract.get("abstract_ent_coef_loss", 0.0)).backward()
+        for optimizer in second:
+            optimizer.step()
+        for key, value in {**losses, **abstract}.items():
+            if not key.startswith("_"):
+                logs[key.removeprefix("diagnostics/")].append(value.detach())
+        logs["ent_coef"].append(self._ent_coef().detach())
 
     @staticmethod
     def _abstract_action_log_prob(abstract_actor: Actor, abstract_states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -365,9 +565,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     def _lifting_loss(self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor) -> th.Tensor:
         """
         Policy-lifting loss (eq. 27): squared differences of the mean and of the SD of g(s, a), a ~ pi_up(. | s),
-        and of a_bar ~ pi_bar(. | f(s)), each estimated from K = ``lifting_samples`` samples per state, summed over
-        abstract action dimensions and averaged over the batch. The K samples go through g only, in one batch.
-        With ``lift_to="abstract"`` the acting policy's samples are detached (only pi_bar learns from it).
+        and of a_bar ~ pi_bar(. | f(s)), each estimated from K = ``lifting_samples`` samples per state, summed
+        (``lifting_reduction="sum"``) or averaged (``"mean"``, the authors') over abstract action dimensions and
+        averaged over the batch. The K samples go through g only, in one batch. With ``lift_to="abstract"`` the
+        acting policy's samples are detached (only pi_bar learns from it), and drawn from the target actor with
+        ``target_actor=True`` (the authors').
 
         :param states: s (detached), the input of g
         :param actor_features: the acting policy's input (detached shared features, or its own encoder's)
@@ -376,28 +578,48 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         return self._lifting_loss_and_samples(states, actor_features, abstract_states)[0]
 
     def _lifting_loss_and_samples(
-        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
+        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor, observations: th.Tensor | None = None
     ) -> tuple[th.Tensor, th.Tensor]:
         """:meth:`_lifting_loss` and the K samples of pi_bar it drew, ``(K, batch, abstract_action_dim)``."""
-        mean_error, std_error, abstract_actions = self._lifting_loss_terms(states, actor_features, abstract_states)
+        mean_error, std_error, abstract_actions = self._lifting_loss_terms(
+            states, actor_features, abstract_states, observations
+        )
+        if self.lifting_reduction == "mean":
+            return mean_error.mean() + std_error.mean(), abstract_actions
         return (mean_error + std_error).sum(dim=1).mean(), abstract_actions
 
+    def _sample_squashed(self, mean: th.Tensor, log_std: th.Tensor, n_samples: int) -> th.Tensor:
+        """K tanh-Gaussian samples per row, ``(K, batch, dim)``; the authors' order of draws (batch-major, their
+        repeated observations) under their table, else :func:`sample_squashed`'s."""
+        if not self._authors_draw_order:
+            return sample_squashed(mean, log_std, n_samples)
+        noise = th.randn((mean.shape[0], n_samples, *mean.shape[1:]), device=mean.device, dtype=mean.dtype)
+        return th.tanh(mean + log_std.exp() * noise.transpose(0, 1))
+
     def _lifting_loss_terms(
-        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor
+        self,
+        states: th.Tensor,
+        actor_features: th.Tensor,
+        abstract_states: th.Tensor,
+        observations: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """
         The lifting loss's two terms, squared errors of the means and of the SDs, ``(batch, abstract_action_dim)``
         each, and the K samples of pi_bar they used (see :meth:`_lifting_loss`).
         """
         n_samples = self.lifting_samples
-        mean, log_std = actor_distribution_from_features(self.actor, actor_features)
-        actions = sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
+        if self.lift_to == "abstract" and self.actor_target is not None:
+            features = self.policy.actor_target_features(observations, actor_features)
+            mean, log_std = actor_distribution_from_features(self.actor_target, features)
+        else:
+            mean, log_std = actor_distribution_from_features(self.actor, actor_features)
+        actions = self._sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
         if self.lift_to == "abstract":
             actions = actions.detach()
         # (K, B, |A_bar|); g is not trained by this loss (no optimiser of g steps on it): no weight gradient
         lifted = self.homomorphism.encode_action_samples(states, actions, train_parameters=False)
         abstract_mean, abstract_log_std = actor_distribution_from_features(self.abstract_actor, abstract_states)
-        abstract_actions = sample_squashed(abstract_mean, abstract_log_std, n_samples)
+        abstract_actions = self._sample_squashed(abstract_mean, abstract_log_std, n_samples)
         mean_error = (lifted.mean(dim=0) - abstract_actions.mean(dim=0)).pow(2)
         std_error = (lifted.std(dim=0) - abstract_actions.std(dim=0)).pow(2)
         return mean_error, std_error, abstract_actions
@@ -405,25 +627,38 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
         """
         DrQ's SAC loss of the acting policy and temperature loss, plus the abstract side's losses on detached states
-        (their gradients never reach the encoder, critics, f or g through an optimiser step): with ``"separate"``,
-        the stochastic HPG (abstract SAC) loss of pi_bar and the lifting loss; with ``"pushforward"``, ``hpg_loss``
-        = -Q_bar(f(s), g(s, a)), a ~ pi_up, reparameterised. When the diagnostics are pending (g's image over the
-        probe actions), they are added as floats-in-tensors under ``"diagnostics/..."`` keys (saturation, pi_bar
-        outside g's image, abstract-to-SAC gradient ratio).
+        (:meth:`_abstract_side_losses`).
         """
         losses = super()._actor_losses(batch)
         if not self.abstract_side:
             return losses
+        losses.update(self._abstract_side_losses(batch, losses))
+        return losses
+
+    def _abstract_side_losses(
+        self, batch: EncodedBatch, losses: dict[str, th.Tensor], gradient_diagnostics: bool = True
+    ) -> dict[str, th.Tensor]:
+        """
+        The abstract side's losses on detached states (their gradients never reach the encoder, critics, f or g
+        through an optimiser step): with ``"separate"``,
+        the stochastic HPG (abstract SAC) loss of pi_bar and the lifting loss; with ``"pushforward"``, ``hpg_loss``
+        = -Q_bar(f(s), g(s, a)), a ~ pi_up, reparameterised. When the diagnostics are pending (g's image over the
+        probe actions), they are added as floats-in-tensors under ``"diagnostics/..."`` keys (saturation, pi_bar
+        outside g's image, abstract-to-SAC gradient ratio: not with ``gradient_diagnostics=False``).
+
+        :param losses: DrQ's actor losses of this batch (with the intermediate ``_states``, ... values)
+        """
         states, actor_features = losses["_states"], losses["_actor_features"]
         actions_pi, log_prob = losses["_actions"], losses["_log_prob"]
+        out: dict[str, th.Tensor] = {}
         g_image = self._pending_g_image
         with th.no_grad():
             abstract_states = self.homomorphism.encode_state(states)
         if self.abstract_actor is None:  # pushforward: a_bar = g(s, a), a ~ pi_up
             abstract_actions_pi = self.homomorphism.encode_action(states, actions_pi)
             abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1)
-            losses["hpg_loss"] = -abstract_q_pi.min(dim=1, keepdim=True)[0].mean()
-            abstract_side = losses["hpg_loss"]
+            out["hpg_loss"] = -abstract_q_pi.min(dim=1, keepdim=True)[0].mean()
+            abstract_side = out["hpg_loss"]
         else:
             abstract_actions_pi, abstract_log_prob = self._abstract_action_log_prob(
                 self.abstract_actor, abstract_states
@@ -431,27 +666,30 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
             abstract_log_prob = abstract_log_prob.reshape(-1, 1)
             abstract_q_pi = th.cat(self.abstract_critic(abstract_states, abstract_actions_pi), dim=1)
             abstract_q_pi = abstract_q_pi.min(dim=1, keepdim=True)[0]
-            losses["abstract_actor_loss"] = (self._abstract_ent_coef() * abstract_log_prob - abstract_q_pi).mean()
+            out["abstract_actor_loss"] = (self._abstract_ent_coef() * abstract_log_prob - abstract_q_pi).mean()
             with record_function("dhpg/lifting_loss"):
-                lifting_loss, abstract_samples = self._lifting_loss_and_samples(states, actor_features, abstract_states)
-            losses["lifting_loss"] = lifting_loss
-            losses["abstract_entropy"] = -abstract_log_prob.mean().detach()
+                lifting_loss, abstract_samples = self._lifting_loss_and_samples(
+                    states, actor_features, abstract_states, batch.observations
+                )
+            out["lifting_loss"] = lifting_loss
+            out["abstract_entropy"] = -abstract_log_prob.mean().detach()
             abstract_side = self.lifting_coef * lifting_loss
             if g_image is not None:
-                losses["diagnostics/abstract_policy_outside_image"] = th.tensor(
+                out["diagnostics/abstract_policy_outside_image"] = th.tensor(
                     fraction_outside_image(g_image, abstract_samples.detach())
                 )
             if self.abstract_ent_coef_optimizer is not None:
-                losses["abstract_ent_coef_loss"] = -(
+                out["abstract_ent_coef_loss"] = -(
                     self.log_abstract_ent_coef * (abstract_log_prob.detach() + self.abstract_target_entropy)
                 ).mean()
         if g_image is not None:
-            ratio, cosine = gradient_norm_ratio(abstract_side, losses["actor_loss"], self.policy.actor_parameters())
-            losses["diagnostics/actor_grad_ratio"] = th.tensor(ratio)
-            losses["diagnostics/actor_grad_cosine"] = th.tensor(cosine)
-            losses["diagnostics/saturated_action_fraction"] = th.tensor(self._saturated_fraction(actions_pi))
-        losses["_entropy_term"] = (self._ent_coef() * log_prob).mean()
-        return losses
+            if gradient_diagnostics:
+                ratio, cosine = gradient_norm_ratio(abstract_side, losses["actor_loss"], self.policy.actor_parameters())
+                out["diagnostics/actor_grad_ratio"] = th.tensor(ratio)
+                out["diagnostics/actor_grad_cosine"] = th.tensor(cosine)
+            out["diagnostics/saturated_action_fraction"] = th.tensor(self._saturated_fraction(actions_pi))
+        out["_entropy_term"] = (self._ent_coef() * log_prob).mean()
+        return out
 
     def _policy_loss(self, losses: dict[str, th.Tensor]) -> th.Tensor:
         """What the actor optimisers minimise, by ``abstract_policy`` and ``hpg_update``."""
@@ -470,6 +708,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
             *super()._excluded_save_params(),
             *self._excluded_homomorphic_save_params(),
             "_pending_g_image",
+            "_pending_homomorphism",
+            "_critic_step_cache",
             "abstract_actor",
             "abstract_actor_target",
             "log_abstract_ent_coef",

@@ -11,8 +11,8 @@ from stable_baselines3.sac.policies import Actor
 from torch import nn
 
 from sb3_hpg.common.policies import HomomorphicPolicyMixin
-from sb3_hpg.common.torch_layers import DrQv2Encoder
-from sb3_hpg.drq.policies import DrQPolicy, actor_distribution_from_features, sample_squashed
+from sb3_hpg.common.torch_layers import DrQv2Encoder, orthogonal_init
+from sb3_hpg.drq.policies import DrQActor, DrQPolicy, actor_distribution_from_features, sample_squashed
 
 __all__ = ["CnnPolicy", "HomomorphicSACPolicy", "MlpPolicy", "actor_distribution_from_features", "sample_squashed"]
 
@@ -42,8 +42,12 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
     :param abstract_policy: ``"pushforward"``: no pi_bar network, the abstract policy is pi_up pushed through g;
         ``"separate"``: a pi_bar network (with target) coupled to pi_up by the lifting loss (set by the algorithm)
     :param abstract_side: ``False``: no abstract network is built (the algorithm's exact ablation; set by it)
+    :param transition_sigma: the SD form of tau_bar: ``"log_tanh"`` (default) or ``"sigmoid"`` (the authors')
+    :param weight_init: ``"default"`` or ``"orthogonal"`` (the authors': every Linear layer of the actors, critics and
+        abstract networks orthogonal with zero biases)
     :param kwargs: the arguments of :class:`~sb3_hpg.drq.policies.DrQPolicy` (``net_arch``, ``activation_fn``,
-        ``features_extractor_class``, ``share_features_extractor``, ...)
+        ``features_extractor_class``, ``share_features_extractor``, ``log_std_squash`` and ``log_std_bounds`` (of both
+        actors), ``target_actor``, ...)
     """
 
     algorithm_name = "HomomorphicSAC"
@@ -65,6 +69,8 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
         true_homomorphism: dict[str, list[int]] | None = None,
         abstract_policy: str = "separate",
         abstract_side: bool = True,
+        transition_sigma: str = "log_tanh",
+        weight_init: str = "default",
         **kwargs: Any,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
@@ -82,12 +88,14 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
             single_critic,
             true_homomorphism,
             abstract_side,
+            transition_sigma=transition_sigma,
+            weight_init=weight_init,
         )
         self.abstract_actor_net_arch = None if abstract_actor_net_arch is None else list(abstract_actor_net_arch)
         if abstract_policy not in ("separate", "pushforward"):
             raise ValueError(f"abstract_policy must be 'separate' or 'pushforward', got {abstract_policy!r}")
         self.abstract_policy = abstract_policy
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, *args, weight_init=weight_init, **kwargs)
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
@@ -107,7 +115,9 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
             features_dim=self.abstract_state_dim,
             normalize_images=False,
         )
-        self.abstract_actor = Actor(**abstract_actor_kwargs).to(self.device)
+        self.abstract_actor = DrQActor(**abstract_actor_kwargs, **self.actor_squash_kwargs()).to(self.device)
+        if self.weight_init == "orthogonal":
+            self.abstract_actor.apply(orthogonal_init)
         self.abstract_actor_target = copy.deepcopy(self.abstract_actor)
         self.abstract_actor.optimizer = self._make_optimizer(list(self.abstract_actor.parameters()), lr_schedule)
         self.abstract_actor_target.set_training_mode(False)
