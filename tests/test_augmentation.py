@@ -16,9 +16,9 @@ def drqv2_reference(images: th.Tensor, shifts: th.Tensor, pad: int) -> th.Tensor
     xs = th.linspace(-1.0 + eps_w, 1.0 - eps_w, w + 2 * pad)[:w]
     grid_y, grid_x = th.meshgrid(ys, xs, indexing="ij")
     base = th.stack([grid_x, grid_y], dim=-1).unsqueeze(0).repeat(n, 1, 1, 1)
-    offset = (shifts + pad).float()  # (n, 2) as (row, col)
-    base[..., 0] += offset[:, 1, None, None] * 2.0 / (w + 2 * pad)
-    base[..., 1] += offset[:, 0, None, None] * 2.0 / (h + 2 * pad)
+    offset = (shifts + pad).float()  # (n, 2) as (x, y): DrQ-v2's shift[..., 0] moves the grid's x (the columns)
+    base[..., 0] += offset[:, 0, None, None] * 2.0 / (w + 2 * pad)
+    base[..., 1] += offset[:, 1, None, None] * 2.0 / (h + 2 * pad)
     return F.grid_sample(padded, base, padding_mode="zeros", align_corners=False)
 
 
@@ -30,6 +30,16 @@ def test_matches_drqv2_bilinear_formulation(shape: tuple[int, ...]) -> None:
     expected = drqv2_reference(images, shifts, pad).round().to(th.uint8)
     assert th.equal(_shift_numpy(images, shifts, pad), expected)
     assert th.equal(_shift_gather(images, shifts), expected)
+
+
+def test_draws_the_shifts_as_drqv2() -> None:
+    # DrQ-v2 draws torch.randint(0, 2 pad + 1, size=(n, 1, 1, 2)) (x, y); random_shift the same draw, minus pad
+    images = th.randint(0, 256, (5, 3, 12, 12), dtype=th.uint8)
+    th.manual_seed(7)
+    drqv2_shifts = th.randint(0, 9, size=(5, 1, 1, 2), dtype=th.float32).reshape(5, 2).long() - 4
+    th.manual_seed(7)
+    shifted = random_shift(images, pad=4)
+    assert th.equal(shifted, drqv2_reference(images, drqv2_shifts, 4).round().to(th.uint8))
 
 
 def test_each_image_gets_its_own_shift_and_dtype_is_kept() -> None:

@@ -74,7 +74,6 @@ def test_homomorphic_td3_without_abstract_side_is_drqv2_bit_for_bit(pixels: bool
         train_freq=1,
         policy_delay=2,
         target_update_interval=2,
-        target_encoder=True,
     )
     drqv2.learn(300)
     assert ablation.policy.homomorphism is None and ablation.policy.abstract_critic is None
@@ -138,7 +137,10 @@ def test_drqv2_layout_is_drqv2s(drqv2_pixels: DrQV2) -> None:
     policy = drqv2_pixels.policy
     encoder = policy.critic.features_extractor
     assert isinstance(encoder, DrQv2Encoder) and isinstance(encoder.trunk, th.nn.Identity)  # convolutions only
-    assert policy.actor.features_extractor is encoder and policy.actor_target is None
+    assert policy.actor.features_extractor is encoder and not drqv2_pixels.target_actor  # DrQ-v2: online actor's a'
+    # SB3 TD3's target actor is there all the same (its own trunk and head, on the target encoder)
+    assert policy.actor_target.features_extractor is policy.critic_target.features_extractor
+    assert policy.actor_target.trunk is not policy.actor.trunk
     assert policy.actor.trunk[0].out_features == policy.critic.trunk[0].out_features == 16
     assert policy.actor.trunk is not policy.critic.trunk
     assert drqv2_pixels.target_encoder is False and drqv2_pixels.train_freq.frequency == 2

@@ -31,7 +31,9 @@ def test_shared_encoder_layout(pixel_model: HomomorphicTD3) -> None:
     policy = pixel_model.policy
     encoder = policy.critic.features_extractor
     assert policy.actor.features_extractor is encoder
-    assert policy.actor_target is None  # DrQ-v2: the target action comes from the online actor
+    # SB3 TD3's target actor exists (on the target encoder); the target action comes from it only with target_actor
+    assert policy.actor_target.features_extractor is policy.critic_target.features_extractor
+    assert not pixel_model.target_actor
     assert policy.critic_target.features_extractor is not encoder
     actor_optimised = {p for group in policy.actor.optimizer.param_groups for p in group["params"]}
     critic_optimised = {p for group in policy.critic.optimizer.param_groups for p in group["params"]}
@@ -309,7 +311,9 @@ def test_paper_exploration_noise_is_the_linear_schedule() -> None:
     assert model.action_noise.sigma == pytest.approx(0.1)
 
 
-TABLE_ATTRIBUTES = ("learning_rate", "n_steps", "tau", "target_policy_noise", "target_noise_clip")
+TABLE_ATTRIBUTES = (
+    "learning_rate", "n_steps", "tau", "target_policy_noise", "target_noise_clip", "target_encoder", "uniform_warmup"
+)  # fmt: skip
 
 
 def table_of(model: HomomorphicTD3) -> dict:

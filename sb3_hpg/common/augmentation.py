@@ -15,7 +15,8 @@ def random_shift(images: th.Tensor, pad: int = 4) -> th.Tensor:
     one-hot and the result is an integer shift. It is computed here on the stored dtype (uint8 stays
     uint8), without ``grid_sample``: on the CPU with NumPy slicing (one copy per image, ~4x faster than
     torch's strided uint8 copies), elsewhere with two ``gather`` calls. Both paths draw the shifts from
-    torch's global RNG (seeded by SB3) and give identical results.
+    torch's global RNG (seeded by SB3) and give identical results, and the same as DrQ-v2's ``RandomShiftsAug``
+    for the same RNG state (one ``randint`` of shape (batch, 2), the first column shifting x).
 
     :param images: batch of channel-first images, shape ``(batch, channels, height, width)``
     :param pad: maximal shift in pixels
@@ -44,7 +45,7 @@ def _shift_numpy(images: th.Tensor, shifts: th.Tensor, pad: int) -> th.Tensor:
     padded[:, :, :, pad + width :] = padded[:, :, :, pad + width - 1 : pad + width]
     offsets = (shifts + pad).numpy()
     shifted = np.empty_like(array)
-    for index, (row, col) in enumerate(offsets):
+    for index, (col, row) in enumerate(offsets):  # (x, y) as DrQ-v2's grid: the first shift moves the columns
         shifted[index] = padded[index, :, row : row + height, col : col + width]
     return th.from_numpy(shifted)
 
@@ -52,8 +53,8 @@ def _shift_numpy(images: th.Tensor, shifts: th.Tensor, pad: int) -> th.Tensor:
 def _shift_gather(images: th.Tensor, shifts: th.Tensor) -> th.Tensor:
     batch_size, n_channels, height, width = images.shape
     device = images.device
-    rows = (th.arange(height, device=device).unsqueeze(0) + shifts[:, :1]).clamp_(0, height - 1)
-    cols = (th.arange(width, device=device).unsqueeze(0) + shifts[:, 1:]).clamp_(0, width - 1)
+    rows = (th.arange(height, device=device).unsqueeze(0) + shifts[:, 1:]).clamp_(0, height - 1)
+    cols = (th.arange(width, device=device).unsqueeze(0) + shifts[:, :1]).clamp_(0, width - 1)
     shifted = images.gather(2, rows[:, None, :, None].expand(batch_size, n_channels, height, width))
     return shifted.gather(3, cols[:, None, None, :].expand(batch_size, n_channels, height, width))
 

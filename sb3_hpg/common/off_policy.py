@@ -91,7 +91,7 @@ class EncodedBatch(NamedTuple):
     :param one_step_dones: termination of t -> t+1
     :param features: s_t = E(o_t), with gradient into the online encoder
     :param next_features: s_{t+k} = E_targ(o_{t+k}), no gradient
-    :param one_step_next_features: s_{t+1} = E_targ(o_{t+1}), no gradient
+    :param one_step_next_features: s_{t+1} = E_targ(o_{t+1}), no gradient (``None`` where no loss reads it)
     :param one_step_next_observations: o_{t+1} (augmented as the target encoder read it), for a decoder's target
     """
 
@@ -105,7 +105,7 @@ class EncodedBatch(NamedTuple):
     one_step_dones: th.Tensor
     features: th.Tensor
     next_features: th.Tensor
-    one_step_next_features: th.Tensor
+    one_step_next_features: th.Tensor | None
     one_step_next_observations: th.Tensor
 
 
@@ -382,13 +382,15 @@ class EncodedOffPolicyMixin:
         observations, next_observations = data.observations, data.next_observations
         one_step_next_observations = data.one_step_next_observations
         same_next = self.n_steps == 1
+        encode_one_step = same_next or self._reads_one_step_next_features()
         if self.augment_images:
             with record_function("dhpg/augment"):
                 observations = random_shift(observations, self.augmentation_pad)
                 next_observations = random_shift(next_observations, self.augmentation_pad)
-                one_step_next_observations = (
-                    next_observations if same_next else random_shift(one_step_next_observations, self.augmentation_pad)
-                )
+                if same_next:
+                    one_step_next_observations = next_observations
+                elif encode_one_step or self._draws_unread_one_step_shift():
+                    one_step_next_observations = random_shift(one_step_next_observations, self.augmentation_pad)
         if self.mixed_precision is not None and observations.dim() == 4:
             # NHWC: oneDNN's bf16 convolutions are fastest on it (values and results unchanged)
             observations, next_observations, one_step_next_observations = (
@@ -400,7 +402,12 @@ class EncodedOffPolicyMixin:
         # builds the graph that the backward keeps (lower peak memory, same compute).
         with th.no_grad(), record_function("dhpg/target_encoder_forward"), self._autocast():
             next_features = next_encoder(next_observations)
-            one_step_next_features = next_features if same_next else next_encoder(one_step_next_observations)
+            if same_next:
+                one_step_next_features = next_features
+            elif encode_one_step:
+                one_step_next_features = next_encoder(one_step_next_observations)
+            else:  # no loss reads it: not encoded (a read fails loudly)
+                one_step_next_features = None
         with record_function("dhpg/encoder_forward"), self._autocast():
             features = self.policy.critic_features(observations)
         return EncodedBatch(
@@ -417,6 +424,22 @@ class EncodedOffPolicyMixin:
             one_step_next_features=one_step_next_features,
             one_step_next_observations=one_step_next_observations,
         )
+
+    def _reads_one_step_next_features(self) -> bool:
+        """
+        Whether a loss reads s_{t+1} = E(o_{t+1}) (with n-step targets, a batch holds o_{t+1} and o_{t+n}): if not,
+        ``_encode_batch`` does not encode o_{t+1} (``one_step_next_features`` is ``None``). ``True`` here (safe);
+        the algorithms that read none say so (DrQV2, DHPG with ``abstract_side=False`` or n-step model targets).
+        """
+        return True
+
+    def _draws_unread_one_step_shift(self) -> bool:
+        """
+        Whether the augmentation shift of an unread o_{t+1} is still drawn: ``True`` keeps the random draws (and so
+        the results) of the package's tables as they were before o_{t+1} was skipped; an ``"authors"`` table draws
+        only the shifts of o_t and o_{t+n}, as the authors' agents.
+        """
+        return getattr(self, "defaults", None) != "authors"
 
     def _gradient_step(self, data: HomomorphicReplayBufferSamples, logs: TrainLogs) -> None:
         """One gradient step of every network on one replay batch (the algorithm)."""
@@ -569,6 +592,9 @@ class HomomorphicOffPolicyMixin(EncodedOffPolicyMixin):
             raise ValueError(f"batch_size must be >= 2 (the lax bisimulation loss compares pairs), got {batch_size}")
         for field in dataclasses.fields(options):
             setattr(self, field.name, getattr(options, field.name))
+
+    def _reads_one_step_next_features(self) -> bool:
+        return self.abstract_side and self.model_targets == "one_step"
 
     def _algorithm_policy_kwargs(self) -> dict[str, Any]:
         return {

@@ -249,6 +249,9 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
             return super()._sample_action(learning_starts, None, n_envs)
         return super()._sample_action(learning_starts, action_noise, n_envs)
 
+    def _reads_one_step_next_features(self) -> bool:
+        return False  # DrQ-v2's losses read o_t and o_{t+n} only
+
     def _delayed_update_due(self, interval: int) -> bool:
         """Whether this gradient step updates the actor / the targets, every ``interval`` steps: at steps interval,
         2 interval, ... (SB3) or, with ``delayed_updates_at_first_step``, at steps 1, 1 + interval, ... (the authors)."""

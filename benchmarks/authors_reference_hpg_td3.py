@@ -1,0 +1,484 @@
+"""
+``HomomorphicTD3(defaults="authors")`` against the authors' deterministic DHPG (sahandrez/homomorphic_policy_gradient,
+``agents/hpg.py``: ``HPGAgent`` with ``cfgs/agent/hpg.yaml``), update for update.
+
+    OMP_NUM_THREADS=1 python benchmarks/check_authors_reference.py --hpg-path /work/ref/hpg --algo hpg_td3
+
+The reference is imported from the checkout (never copied; ``hydra`` / ``omegaconf`` stubbed where not installed).
+Both sides start from our weights (copied into theirs, target actor, target critics and tau_bar's two heads included),
+take the same batches, and draw the same random numbers: ``torch.manual_seed`` before each update; the lax loss's
+permutation, drawn by the reference from NumPy, is drawn from torch (``torch.randperm``) as ours does (the harness
+replaces ``np.random.permutation`` in the reference module only); the draws then come in the same order on both sides
+(the permutation, tau_bar's reward sample, the target-action noise, the abstract target noise; with augmentation the
+shifts of o_t and o_{t+n} first). Before each update the reference is put in our exact state (weights, targets, every
+Adam moment and step count), so that every update is checked from the same state (``stepwise``); the free-running
+pair (no re-sync) is reported with a sanity bound only (chaotic fp32 trajectories: ``check_drqv2_reference.py``).
+The authors' actor and targets step when ``step % 2 == 0``: their step counter starts even, as ours
+(``delayed_updates_at_first_step``) steps them at updates 1, 3, ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+import types
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from torch import nn
+
+#: one update from the same state: |dw| <= atol + rtol |w| for every weight, and ||dw|| <= update_rtol ||w - w_before||
+#: per group; losses |dl| <= loss_atol + loss_rtol |l| (as ``check_drqv2_reference.py``)
+#: (at most ``frac_beyond`` of a group's weights beyond the elementwise bound: at the first Adam step from an empty
+#: state, lr g / (|g| + eps), the weights whose gradient is ~eps -- dead ReLUs of the encoder at initialisation --
+#: move by a fraction of lr that fp32 rounding of g decides; seen: 2 to 3 times the bound, update_rel 3e-5)
+TIGHT: dict[str, float] = dict(atol=1e-6, rtol=1e-5, update_rtol=1e-2, loss_atol=1e-6, loss_rtol=1e-5, frac_beyond=1e-3)
+DRIFT: dict[str, float] = dict(update_rtol=0.2, loss_atol=1e-2, loss_rtol=5e-2)
+GAMMA, N_STEPS, SD, CLIP, LR, TAU = 0.99, 3, 0.2, 0.3, 1e-4, 0.01
+LOSSES = ("critic_loss", "abstract_critic_loss", "actor_loss")
+
+
+# ------------------------------------------------------------------------------------------------ the reference
+def import_authors(path: Path) -> types.ModuleType:
+    """``agents.hpg`` of the checkout at ``path`` (sys.path and sys.modules restored afterwards)."""
+    if not (path / "agents" / "hpg.py").is_file():
+        raise SystemExit(f"{path}/agents/hpg.py not found: --hpg-path must be a checkout of the authors' code")
+    stubs: dict[str, types.ModuleType] = {}
+    for name in ("hydra", "omegaconf"):
+        if importlib.util.find_spec(name) is None:
+            stub = types.ModuleType(name)
+            stub.OmegaConf = None  # type: ignore[attr-defined]
+            stubs[name] = stub
+    names = ("agents", "models", "utils")
+    saved = {name: module for name, module in sys.modules.items() if name.split(".")[0] in (*names, *stubs)}
+    for name in saved:
+        del sys.modules[name]
+    sys.modules.update(stubs)
+    sys.path.insert(0, str(path))
+    try:
+        hpg = importlib.import_module("agents.hpg")
+    finally:
+        sys.path.remove(str(path))
+        for name in [name for name in sys.modules if name.split(".")[0] in (*names, *stubs)]:
+            del sys.modules[name]
+        sys.modules.update(saved)
+    # the lax loss's permutation from torch's RNG, as ours (the reference draws it from NumPy's global RNG)
+    shim = types.SimpleNamespace(random=types.SimpleNamespace(permutation=lambda n: th.randperm(n).numpy()))
+    hpg.np = shim  # type: ignore[attr-defined]
+    return hpg
+
+
+def make_reference(hpg: types.ModuleType, config: dict[str, Any]) -> Any:
+    return hpg.HPGAgent(
+        obs_shape=config["obs_shape"],
+        action_shape=(config["action_dim"],),
+        device="cpu",
+        lr=LR,
+        feature_dim=50,
+        abstraction_type="base",
+        hpg_update_type="double_add",
+        transition_model_type="probabilistic",
+        pixel_obs=config["pixels"],
+        hidden_dim=256,
+        linear_approx=False,
+        matching_dims=False,
+        critic_target_tau=TAU,
+        num_expl_steps=0,
+        update_every_steps=2,
+        stddev_schedule=str(SD),
+        stddev_clip=CLIP,
+        clipped_noise=True,
+        use_aug=config["augment"],
+        homomorphic_coef=1.0,
+    )
+
+
+class RoundedShift(nn.Module):
+    """
+    The reference's ``RandomShiftsAug`` rounded to integers: its bilinear ``grid_sample`` on a grid at the pixel
+    centres is an integer shift up to float error (<= 0.004 of 255 seen); ours is the exact shift, from the same
+    ``torch.randint`` draw (checked by :func:`check_augmentation`).
+    """
+
+    def __init__(self, aug: nn.Module) -> None:
+        super().__init__()
+        self.aug = aug
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return self.aug(x).round()
+
+
+def check_augmentation(agent: Any, seed: int = 5) -> dict[str, Any]:
+    """Ours against the reference's augmentation on the same images and RNG state: the same shifts."""
+    from sb3_hpg.common.augmentation import random_shift
+
+    images = th.randint(0, 256, (64, 9, 84, 84), dtype=th.uint8)
+    th.manual_seed(seed)
+    reference = agent.aug(images.float())
+    th.manual_seed(seed)
+    ours = random_shift(images, 4).float()
+    max_abs = float((reference - ours).abs().max())
+    same = bool(th.equal(reference.round(), ours))
+    return dict(max_abs=max_abs, same_after_rounding=same, ok=same and max_abs < 0.01)
+
+
+def reference_update(agent: Any, batch: dict[str, th.Tensor], k: int) -> dict[str, float]:
+    item = (batch["obs"], batch["action"], batch["reward"], batch["discount"], batch["next_obs"], batch["discount"])
+    metrics = agent.update(iter([item]), step=2000 + k - 1)  # even at k = 1, 3, ...: actor and targets
+    out = dict(critic_loss=metrics["critic_loss"], abstract_critic_loss=metrics["abs_critic_loss"])
+    if "actor_loss" in metrics:
+        out["actor_loss"] = metrics["actor_loss"]
+    return out
+
+
+# ------------------------------------------------------------------------------------------------------ our side
+class SpacesEnv(gym.Env):
+    """Spaces only: the model is built on it, never trained on it."""
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int) -> None:
+        image = len(obs_shape) == 3
+        self.observation_space = (
+            gym.spaces.Box(0, 255, obs_shape, np.uint8) if image else gym.spaces.Box(-10, 10, obs_shape, np.float32)
+        )
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        return self.observation_space.sample() * 0, {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        return self.observation_space.sample() * 0, 0.0, False, False, {}
+
+
+def make_ours(config: dict[str, Any], mixed_precision: str | None = None) -> Any:
+    from sb3_hpg import HomomorphicTD3
+
+    kwargs: dict[str, Any] = {}
+    if config["pixels"]:
+        kwargs["replay_buffer_kwargs"] = dict(frame_stack=3)
+    return HomomorphicTD3(
+        "CnnPolicy" if config["pixels"] else "MlpPolicy",
+        SpacesEnv(config["obs_shape"], config["action_dim"]),
+        defaults="authors",
+        augment_images=config["augment"],
+        buffer_size=16,
+        batch_size=config["batch_size"],
+        exploration_noise_initial=SD,
+        exploration_noise_final=SD,
+        mixed_precision=mixed_precision,
+        diagnostics_interval=0,
+        seed=0,
+        device="cpu",
+        **kwargs,
+    )
+
+
+def our_update(model: Any, batch: dict[str, th.Tensor]) -> dict[str, float]:
+    from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
+
+    zeros = th.zeros_like(batch["reward"])
+    samples = HomomorphicReplayBufferSamples(
+        observations=batch["obs"],
+        actions=batch["action"],
+        next_observations=batch["next_obs"],
+        dones=zeros,
+        rewards=batch["reward"],
+        discounts=batch["discount"],
+        one_step_next_observations=batch["next_obs"],
+        one_step_rewards=batch["reward"],
+        one_step_dones=zeros,
+    )
+    losses = model.train_on_samples(samples)
+    return {name: losses[name] for name in LOSSES if name in losses}
+
+
+# ---------------------------------------------------------------------------------------------- the pairing
+def _linear_params(modules: list[nn.Module]) -> list[th.Tensor]:
+    return [p for module in modules for p in module.parameters()]
+
+
+def pairs(model: Any, agent: Any) -> dict[str, tuple[list[th.Tensor], list[th.Tensor]]]:
+    """Our parameters and the reference's, group by group, in the same order and shapes (tau_bar's last layer apart)."""
+    policy, h = model.policy, model.policy.homomorphism
+    groups = {
+        "actor": (list(policy.actor.mu.parameters()), list(agent.actor.parameters())),
+        "actor_target": (list(policy.actor_target.mu.parameters()), list(agent.actor_target.parameters())),
+        "critic": (list(policy.critic.q_networks[0].parameters()), list(agent.critic.parameters())),
+        "critic_target": (
+            list(policy.critic_target.q_networks[0].parameters()),
+            list(agent.critic_target.parameters()),
+        ),
+        "abstract_critic": (list(model.abstract_critic.parameters()), list(agent.abstract_critic.parameters())),
+        "abstract_critic_target": (
+            list(model.abstract_critic_target.parameters()),
+            list(agent.abstract_critic_target.parameters()),
+        ),
+        "f": (list(h.state_encoder.parameters()), list(agent.state_encoder.parameters())),
+        "g": (list(h.action_encoder.parameters()), list(agent.action_encoder.parameters())),
+        "tau_bar.trunk": (list(h.transition_model.net.parameters())[:-2], list(agent.transition_model.fc.parameters())),
+        "R_bar": (list(h.reward_model.parameters()), list(agent.reward_predictor.parameters())),
+    }
+    if any(True for _ in model.policy.actor.trunk.parameters()):
+        raise SystemExit("the authors' layout has no actor trunk (separate_trunks must be False)")
+    if agent.pixel_obs:
+        groups["encoder"] = (
+            list(policy.critic.features_extractor.parameters()),
+            list(agent.pixel_encoder.parameters()),
+        )
+    return groups
+
+
+def tau_heads(model: Any, agent: Any) -> tuple[list[th.Tensor], list[th.Tensor]]:
+    """tau_bar's last layer: ours one Linear (mean rows, then SD rows), theirs ``fc_mu`` and ``fc_sigma``."""
+    weight, bias = list(model.policy.homomorphism.transition_model.net.parameters())[-2:]
+    model_ = agent.transition_model
+    return [weight, bias], [model_.fc_mu.weight, model_.fc_mu.bias, model_.fc_sigma.weight, model_.fc_sigma.bias]
+
+
+def split_heads(ours: list[th.Tensor]) -> list[th.Tensor]:
+    """Our [W, b] of tau_bar's last layer as theirs [W_mu, b_mu, W_sigma, b_sigma]."""
+    (w_mu, w_sigma), (b_mu, b_sigma) = ours[0].chunk(2, dim=0), ours[1].chunk(2, dim=0)
+    return [w_mu, b_mu, w_sigma, b_sigma]
+
+
+def flat_groups(model: Any, agent: Any) -> dict[str, tuple[th.Tensor, th.Tensor]]:
+    """Every compared group flattened, ours and theirs."""
+    out = {
+        name: (th.cat([p.detach().flatten() for p in a]), th.cat([p.detach().flatten() for p in b]))
+        for name, (a, b) in pairs(model, agent).items()
+    }
+    ours, theirs = tau_heads(model, agent)
+    out["tau_bar.heads"] = (
+        th.cat([p.detach().flatten() for p in split_heads(ours)]),
+        th.cat([p.detach().flatten() for p in theirs]),
+    )
+    return out
+
+
+def reference_optimizers(agent: Any) -> list[th.optim.Optimizer]:
+    names = [
+        "actor_optimizer",
+        "critic_optimizer",
+        "abstract_critic_optimizer",
+        "action_encoder_optimizer",
+        "state_encoder_optimizer",
+        "reward_predictor_optimizer",
+        "transition_model_optimizer",
+        "pixel_encoder_optimizer",
+    ]
+    return [getattr(agent, name) for name in names if hasattr(agent, name)]
+
+
+def our_optimizers(model: Any) -> list[th.optim.Optimizer]:
+    return [
+        model.actor.optimizer,
+        model.critic.optimizer,
+        model.homomorphism.optimizer,
+        model.abstract_critic.optimizer,
+    ]
+
+
+def sync(model: Any, agent: Any) -> None:
+    """Put the reference in our exact state: weights, targets, Adam moments and step counts."""
+    state = {id(p): st for opt in our_optimizers(model) for p, st in opt.state.items()}
+    owner = {id(p): opt for opt in reference_optimizers(agent) for group in opt.param_groups for p in group["params"]}
+
+    def put(ours: th.Tensor, theirs: th.Tensor, moments: dict[str, th.Tensor] | None) -> None:
+        with th.no_grad():
+            theirs.copy_(ours)
+        opt = owner.get(id(theirs))
+        if opt is None:  # a target network: no optimiser
+            return
+        if moments is None:
+            opt.state.pop(theirs, None)
+        else:
+            opt.state[theirs] = {k: v.detach().clone() for k, v in moments.items()}
+
+    for a, b in pairs(model, agent).values():
+        for po, pr in zip(a, b, strict=True):
+            put(po, pr, state.get(id(po)))
+    ours, theirs = tau_heads(model, agent)
+    for index, po in enumerate(ours):  # W then b, each split into the mean and SD heads
+        moments = state.get(id(po))
+        halves = po.detach().chunk(2, dim=0)
+        split = (
+            [None, None]
+            if moments is None
+            else [
+                {k: (v.chunk(2, dim=0)[i] if v.dim() > 0 else v).clone() for k, v in moments.items()} for i in range(2)
+            ]
+        )
+        for head in range(2):
+            put(halves[head], theirs[2 * head + index], split[head])
+
+
+def compare(
+    model: Any, agent: Any, before: dict[str, tuple[th.Tensor, th.Tensor]] | None
+) -> dict[str, dict[str, float]]:
+    out = {}
+    for name, (a, b) in flat_groups(model, agent).items():
+        a, b = a.double(), b.double()
+        diff = (a - b).abs()
+        ratio = diff / (TIGHT["atol"] + TIGHT["rtol"] * b.abs())
+        row = dict(
+            max_abs=float(diff.max()), tol_ratio=float(ratio.max()), frac_beyond=float((ratio > 1).double().mean())
+        )
+        if before is not None:
+            moved = (b - before[name][1].double()).norm()
+            row["update_rel"] = float(diff.norm() / moved.clamp_min(1e-30)) if moved > 0 else float(diff.norm() > 0)
+        out[name] = row
+    return out
+
+
+def losses_ok(a: dict[str, float], b: dict[str, float], atol: float, rtol: float) -> bool:
+    return set(a) == set(b) and all(abs(a[n] - b[n]) <= atol + rtol * abs(b[n]) for n in b)
+
+
+def batches(config: dict[str, Any], n: int, seed: int) -> Iterator[dict[str, th.Tensor]]:
+    rng = np.random.default_rng(seed)
+    b, shape = config["batch_size"], (config["batch_size"], *config["obs_shape"])
+    for _ in range(n):
+        if config["pixels"]:
+            obs, next_obs = (th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)) for _ in range(2))
+        else:
+            obs, next_obs = (th.as_tensor(rng.normal(size=shape).astype(np.float32)) for _ in range(2))
+        yield dict(
+            obs=obs,
+            action=th.as_tensor(rng.uniform(-1, 1, (b, config["action_dim"])).astype(np.float32)),
+            reward=th.as_tensor(rng.normal(size=(b, 1)).astype(np.float32)),
+            discount=th.full((b, 1), GAMMA**N_STEPS, dtype=th.float32),
+            next_obs=next_obs,
+        )
+
+
+def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) -> dict[str, Any]:
+    """Stepwise (same state) and free-running comparisons of one configuration."""
+    model = make_ours(config)
+    free, synced = make_reference(hpg, config), make_reference(hpg, config)
+    augmentation = None
+    if config["augment"]:
+        augmentation = check_augmentation(free)
+        print(f"  augmentation: {augmentation}", flush=True)
+        for agent in (free, synced):
+            agent.aug = RoundedShift(agent.aug)
+    sync(model, free)
+    stepwise, drift = [], []
+    seconds = dict(ours=0.0, reference=0.0)
+    for k, batch in enumerate(batches(config, updates, seed=1), start=1):
+        sync(model, synced)
+        before = flat_groups(model, synced)
+        losses: dict[str, dict[str, float]] = {}
+        updates_: list[tuple[str, Callable[[dict[str, th.Tensor], int], dict[str, float]]]] = [
+            ("ours", lambda b, _: our_update(model, b)),
+            ("synced", lambda b, k: reference_update(synced, b, k)),
+            ("free", lambda b, k: reference_update(free, b, k)),
+        ]
+        for name, update in updates_:
+            th.manual_seed(1000 + k)
+            start = time.perf_counter()
+            losses[name] = update(batch, k)
+            if name != "free":
+                seconds["ours" if name == "ours" else "reference"] += time.perf_counter() - start
+        params = compare(model, synced, before)
+        ok = losses_ok(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
+            p["frac_beyond"] <= TIGHT["frac_beyond"] and p["update_rel"] <= TIGHT["update_rtol"]
+            for p in params.values()
+        )
+        stepwise.append(dict(update=k, losses_ours=losses["ours"], losses_ref=losses["synced"], params=params, ok=ok))
+        drift.append(dict(update=k, losses_ours=losses["ours"], losses_ref=losses["free"]))
+        worst = max(params.items(), key=lambda item: item[1]["tol_ratio"])
+        print(
+            f"  update {k:2d}: "
+            + ", ".join(f"{n} {losses['ours'][n]:.7g}/{losses['synced'][n]:.7g}" for n in losses["synced"])
+            + f"; same state {'OK' if ok else 'FAIL'} (worst {worst[0]} tol_ratio {worst[1]['tol_ratio']:.2e})",
+            flush=True,
+        )
+    drift_ok = all(losses_ok(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift)
+    return dict(
+        config={k: (list(v) if isinstance(v, tuple) else v) for k, v in config.items()},
+        augmentation=augmentation,
+        stepwise=stepwise,
+        stepwise_ok=all(s["ok"] for s in stepwise) and (augmentation is None or augmentation["ok"]),
+        drift=drift,
+        drift_ok=drift_ok,
+        seconds_per_update=dict(ours=seconds["ours"] / updates, reference=seconds["reference"] / updates),
+    )
+
+
+def configs(batch_size_pixels: int) -> list[dict[str, Any]]:
+    out = []
+    for action_dim in (1, 6):
+        out.append(dict(pixels=False, augment=False, obs_shape=(7,), action_dim=action_dim, batch_size=256))
+        out.append(
+            dict(pixels=True, augment=False, obs_shape=(9, 84, 84), action_dim=action_dim, batch_size=batch_size_pixels)
+        )
+    out.append(dict(pixels=True, augment=True, obs_shape=(9, 84, 84), action_dim=6, batch_size=batch_size_pixels))
+    return out
+
+
+def time_updates(hpg: types.ModuleType, batch_size: int, repeats: int, action_dim: int = 6) -> dict[str, float]:
+    """Seconds per update, pixels (batch_size x 9x84x84), interleaved: reference, ours fp32, ours bf16."""
+    config = dict(pixels=True, augment=False, obs_shape=(9, 84, 84), action_dim=action_dim, batch_size=batch_size)
+    from sb3_hpg.common.precision import CPU_BF16_FLAGS, cpu_flags
+
+    sides: dict[str, tuple[Callable[[dict[str, th.Tensor], int], Any], Any]] = {}
+    agent = make_reference(hpg, config)
+    sides["reference"] = (lambda b, k: reference_update(agent, b, k), agent)
+    ours = make_ours(config)
+    sides["ours_fp32"] = (lambda b, k: our_update(ours, b), ours)
+    if cpu_flags() & set(CPU_BF16_FLAGS):
+        ours_bf16 = make_ours(config, mixed_precision="bf16")
+        sides["ours_bf16"] = (lambda b, k: our_update(ours_bf16, b), ours_bf16)
+    times: dict[str, list[float]] = {name: [] for name in sides}
+    for k, batch in enumerate(batches(config, repeats + 1, seed=2), start=1):
+        for name, (update, _) in sides.items():
+            th.manual_seed(k)
+            start = time.perf_counter()
+            update(batch, k)
+            if k > 1:  # the first update warms up
+                times[name].append(time.perf_counter() - start)
+    return {name: float(np.median(values)) for name, values in times.items()}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    hpg = import_authors(Path(args.hpg_path))
+    results: dict[str, Any] = dict(configs=[])
+    for config in configs(args.pixel_batch_size):
+        print(f"hpg_td3 {config}", flush=True)
+        results["configs"].append(check_config(hpg, config, args.updates))
+    results["ok"] = all(c["stepwise_ok"] and c["drift_ok"] for c in results["configs"])
+    if args.time_repeats > 0:
+        results["seconds_per_update"] = time_updates(hpg, args.time_batch_size, args.time_repeats)
+        print(f"hpg_td3 seconds per update: {results['seconds_per_update']}", flush=True)
+    return results
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of this check (``check_authors_reference.py`` adds them when ``hpg_td3`` is run)."""
+    if not any(action.dest == "hpg_path" for action in parser._actions):
+        parser.add_argument("--hpg-path", required=True)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--hpg-path", required=True)
+    parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--pixel-batch-size", type=int, default=64)
+    parser.add_argument("--time-batch-size", type=int, default=256)
+    parser.add_argument("--time-repeats", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    cli = parser.parse_args()
+    th.set_num_threads(1)
+    result = run(cli)
+    if cli.out:
+        import json
+
+        Path(cli.out).write_text(json.dumps(result, indent=1))
+    print("OK" if result["ok"] else "FAIL")
+    sys.exit(0 if result["ok"] else 1)
