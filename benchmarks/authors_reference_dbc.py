@@ -107,9 +107,15 @@ def augmentation_check(module: types.ModuleType) -> dict[str, float]:
 
 
 def make_reference(module: types.ModuleType, algo: str, config: dict[str, Any], model: Any) -> Any:
+    originals = module.__dict__.setdefault("_originals", (module.PixelEncoder, getattr(module, "PixelDecoder", None)))
+    module.PixelEncoder = originals[0]  # type: ignore[attr-defined]
+    if originals[1] is not None:
+        module.PixelDecoder = originals[1]  # type: ignore[attr-defined]
     if not config["pixels"]:  # their agents are pixel-only: our state encoder in place of their PixelEncoder
         encoder = model.policy.critic.features_extractor
         module.PixelEncoder = lambda obs_shape, feature_dim: copy.deepcopy(encoder)  # type: ignore[attr-defined]
+        # DeepMDP builds its (pixel) decoder unconditionally: a stand-in, never stepped (no decoder on states)
+        module.PixelDecoder = lambda obs_shape, feature_dim: nn.Linear(1, 1)  # type: ignore[attr-defined]
     common = dict(
         obs_shape=config["obs_shape"], action_shape=(config["action_dim"],), device="cpu", lr=LR, beta=0.9,
         feature_dim=50, hidden_dim=256, linear_approx=False, init_temperature=0.01, alpha_lr=0.1, alpha_beta=0.5,
@@ -331,6 +337,8 @@ def sync(model: Any, agent: Any) -> None:
                 )  # fmt: skip
                 for t, v, m in zip(theirs, values, split, strict=True):
                     t.copy_(v)
+                    if m is not None:  # their log_alpha is float64 (torch.tensor(np.log(...))): moments in its dtype
+                        m = {key: (x.to(t.dtype) if x.shape == t.shape else x) for key, x in m.items()}
                     opt = owner.get(id(t))
                     if opt is None:
                         continue
