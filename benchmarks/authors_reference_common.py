@@ -1,0 +1,419 @@
+"""
+Shared machinery of ``benchmarks/check_authors_reference.py``: our ``defaults="authors"`` models against the DHPG
+authors' agents (github.com/sahandrez/homomorphic_policy_gradient, any checkout; checked at bf24c87), imported from
+``--hpg-path`` (not a dependency, not copied; ``hydra`` and ``omegaconf``, imported there but unused by the agents'
+updates, are stubbed if not installed; the checkout is not modified).
+
+What an algorithm's module (``benchmarks/authors_reference_<algo>.py``) uses:
+
+- :func:`import_authors`: the authors' modules (``agents.sac``, ``agents.stochastic_hpg``, ``models.core``, ...).
+- :class:`Pair` / :func:`linear_pairs`: one reference parameter and the parameter(s) of ours it equals (several of
+  ours concatenated along dim 0 where they split one of theirs: SB3's ``mu`` and ``log_std`` heads are the halves
+  of their actor's last layer, our transition model's one output layer is their ``fc_mu`` and ``fc_sigma``).
+- :func:`copy_to_reference` / :func:`sync_optimisers`: put the reference in our exact state before each update:
+  weights, targets and every Adam moment and step count (the log-temperature too).
+- :func:`compare_pairs` / :func:`loss_rows` / :func:`step_ok`: the checks of one update from the same state.
+- :func:`state_batches` / :func:`pixel_batches`, :func:`samples`: the same batches for both sides.
+- :func:`reference_draws`: the reference's one draw that is not torch's: ``np.random.permutation`` (the lax
+  bisimulation pairs) replaced by ``torch.randperm`` (ours), so that both sides take the same draws from
+  ``torch.manual_seed``.
+
+Tolerances (:data:`TIGHT`), as ``check_drqv2_reference.py``: one update from the same state moves every weight by
+~lr per Adam step, insensitive to fp32 rounding of the gradients, so rounding-level differences stay ~1e-7 while a
+real mismatch (an input, target, noise draw, SD bound, weight, detach) moves whole groups by a sizeable fraction of
+their change. Per parameter: every element |dw| <= atol + rtol |w| and ||dw|| <= update_rtol ||w - w_before||;
+losses |dl| <= loss_atol + loss_rtol |l|. One exception, at a parameter's first Adam step only: the step is
+lr g / (|g| + 1e-8), so an element whose gradient is at the rounding floor (|g| ~ 1e-9, a cancellation; typically a
+zero-initialised bias of a hidden layer) moves by a rounding-dependent fraction of lr on either side: there the
+elementwise bound is ``first_step_atol`` (0.25 lr) + rtol |w|; the parameter's weight-change bound still holds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import sys
+import time
+import types
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+
+#: one update from the same state (see the module docstring)
+TIGHT: dict[str, float] = dict(
+    atol=1e-6, rtol=1e-5, update_rtol=1e-2, loss_atol=1e-6, loss_rtol=1e-5, first_step_atol=2.5e-5
+)
+GAMMA = 0.99
+N_STEPS = 3
+
+
+# ------------------------------------------------------------------------------------------------ the reference
+def import_authors(path: Path, modules: list[str]) -> dict[str, types.ModuleType]:
+    """
+    Import ``modules`` (e.g. ``["agents.sac", "agents.stochastic_hpg"]``) from the authors' checkout at ``path``;
+    ``hydra`` and ``omegaconf`` are stubbed when not installed. ``sys.path`` and the stubs are restored afterwards
+    (the loaded modules stay in ``sys.modules`` under their names: ``agents``, ``models``, ``utils``).
+    """
+    if not (path / "agents" / "stochastic_hpg.py").is_file():
+        raise SystemExit(f"{path}/agents/stochastic_hpg.py not found: --hpg-path must be a checkout of the authors' code")
+    stubs: dict[str, types.ModuleType] = {}
+    for name in ("hydra", "omegaconf"):
+        if importlib.util.find_spec(name) is None:
+            stub = types.ModuleType(name)
+            if name == "omegaconf":
+                stub.OmegaConf = None  # type: ignore[attr-defined]
+            stubs[name] = stub
+    for name in ("agents", "models", "utils"):  # names of the checkout's packages: nothing else may hold them
+        module = sys.modules.get(name)
+        if module is not None and not str(getattr(module, "__file__", "") or "").startswith(str(path)):
+            raise SystemExit(f"a module named {name!r} is already imported from elsewhere ({module}): run in a fresh process")
+    saved = {name: sys.modules.get(name) for name in stubs}
+    sys.modules.update(stubs)
+    sys.path.insert(0, str(path))
+    try:
+        return {name: importlib.import_module(name) for name in modules}
+    finally:
+        sys.path.remove(str(path))
+        for name, module in saved.items():
+            if module is None:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = module
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def reference_draws() -> Iterator[None]:
+    """
+    While the reference updates, ``np.random.permutation(n)`` is ``torch.randperm(n)``: ours draws the lax
+    bisimulation pairs from torch, theirs from numpy; with this both take the same draw of the same generator in
+    the same order (the computation is the reference's). ``RandomShiftsAug``'s shifts need nothing: its
+    ``torch.randint(0, 2 pad + 1, (n, 1, 1, 2))`` draws the same numbers as our ``torch.randint(-pad, pad + 1, (n, 2))``
+    (plus pad) and applies them to the same axes (checked: the images agree to the bilinear rounding of its
+    ``grid_sample``, < 0.003 of 255).
+    """
+    permutation = np.random.permutation
+
+    def torch_permutation(n: Any) -> np.ndarray:
+        if not isinstance(n, (int, np.integer)):
+            return permutation(n)
+        return th.randperm(int(n)).numpy()
+
+    np.random.permutation = torch_permutation  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        np.random.permutation = permutation  # type: ignore[assignment]
+
+
+# ------------------------------------------------------------------------------------------------ parameter pairs
+@dataclasses.dataclass
+class Pair:
+    """One reference parameter (or tensor) and the parameter(s) of ours that equal it, concatenated along dim 0."""
+
+    name: str
+    ours: list[th.Tensor]
+    theirs: th.Tensor
+    #: rows [start, stop) of ours (concatenated) where one of ours is several of theirs
+    rows: tuple[int, int] | None = None
+
+    def join(self, values: list[th.Tensor]) -> th.Tensor:
+        value = values[0] if len(values) == 1 else th.cat(values, dim=0)
+        if self.rows is not None:
+            value = value[self.rows[0] : self.rows[1]]
+        return value.reshape(self.theirs.shape)
+
+    def our_value(self) -> th.Tensor:
+        return self.join([p.detach() for p in self.ours])
+
+
+def linears(module: nn.Module) -> list[nn.Linear]:
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def module_pairs(name: str, ours: nn.Module, theirs: nn.Module) -> list[Pair]:
+    """Every parameter of two modules of the same layout, in order."""
+    ours_p, theirs_p = list(ours.parameters()), list(theirs.parameters())
+    shapes = [tuple(p.shape) for p in ours_p], [tuple(p.shape) for p in theirs_p]
+    if shapes[0] != shapes[1]:
+        raise SystemExit(f"{name}: parameter shapes differ, ours {shapes[0]} vs reference {shapes[1]}")
+    return [Pair(f"{name}.{i}", [o], t) for i, (o, t) in enumerate(zip(ours_p, theirs_p, strict=True))]
+
+
+def linear_pairs(name: str, ours: list[nn.Linear | list[nn.Linear]], theirs: list[nn.Linear]) -> list[Pair]:
+    """Linear layers in order; an entry of ours that is a list of layers is their concatenation (output rows)."""
+    if len(ours) != len(theirs):
+        raise SystemExit(f"{name}: {len(ours)} layers of ours vs {len(theirs)} of the reference")
+    pairs = []
+    for i, (o, t) in enumerate(zip(ours, theirs, strict=True)):
+        group = o if isinstance(o, list) else [o]
+        for attr in ("weight", "bias"):
+            pair = Pair(f"{name}.{i}.{attr}", [getattr(layer, attr) for layer in group], getattr(t, attr))
+            if sum(p.numel() for p in pair.ours) != pair.theirs.numel():
+                raise SystemExit(f"{pair.name}: shapes differ")
+            pairs.append(pair)
+    return pairs
+
+
+def actor_pairs(name: str, ours: Any, theirs: Any) -> list[Pair]:
+    """SB3's SAC actor (latent_pi, mu, log_std) against the authors' ``StochasticActor`` (one MLP to 2 |A|)."""
+    return linear_pairs(name, [*linears(ours.latent_pi), [ours.mu, ours.log_std]], linears(theirs.policy))
+
+
+def critic_pairs(name: str, q_networks: Any, theirs: Any) -> list[Pair]:
+    """Twin Q networks against the authors' ``Critic`` (``Q1_net``, ``Q2_net``)."""
+    return [
+        *linear_pairs(f"{name}.q1", linears(q_networks[0]), linears(theirs.Q1_net)),
+        *linear_pairs(f"{name}.q2", linears(q_networks[1]), linears(theirs.Q2_net)),
+    ]
+
+
+def copy_to_reference(pairs: list[Pair]) -> None:
+    with th.no_grad():
+        for pair in pairs:
+            pair.theirs.copy_(pair.our_value().to(pair.theirs.dtype))
+
+
+def sync_optimisers(
+    pairs: list[Pair], ours: list[th.optim.Optimizer], theirs: list[th.optim.Optimizer]
+) -> set[str]:
+    """
+    Each reference parameter's Adam state (moments and step) becomes ours (concatenated as the values); returns the
+    names of the optimised pairs without any state yet (their next step is their first).
+    """
+    first: set[str] = set()
+    our_state = {id(p): st for opt in ours for p, st in opt.state.items()}
+    owner = {id(p): opt for opt in theirs for group in opt.param_groups for p in group["params"]}
+    for pair in pairs:
+        opt = owner.get(id(pair.theirs))
+        if opt is None:  # a target network: no optimiser
+            continue
+        states = [our_state.get(id(p)) for p in pair.ours]
+        if any(state is None for state in states):
+            if not all(state is None for state in states):
+                raise SystemExit(f"{pair.name}: Adam state for some of our parameters only")
+            opt.state.pop(pair.theirs, None)
+            first.add(pair.name)
+            continue
+        steps = {float(state["step"]) for state in states}  # type: ignore[index]
+        if len(steps) != 1:
+            raise SystemExit(f"{pair.name}: our parameters have different Adam step counts {steps}")
+        new: dict[str, th.Tensor] = {"step": th.tensor(steps.pop(), dtype=th.float32)}
+        for key in ("exp_avg", "exp_avg_sq"):
+            values = [state[key].detach() for state in states]  # type: ignore[index]
+            new[key] = pair.join(values).to(pair.theirs.dtype).clone()
+        opt.state[pair.theirs] = new
+    return first
+
+
+def snapshot(pairs: list[Pair]) -> dict[str, th.Tensor]:
+    return {pair.name: pair.our_value().double().clone() for pair in pairs}
+
+
+def compare_pairs(
+    pairs: list[Pair],
+    before: dict[str, th.Tensor],
+    first_step: set[str] = frozenset(),  # type: ignore[assignment]
+    loose: dict[str, dict[str, float]] | None = None,
+) -> dict[str, Any]:
+    """
+    Per parameter: max |ours - ref|, the worst elementwise |d| / (atol + rtol |ref|) (``first_step_atol`` for the
+    names in ``first_step``, see the module docstring) and ||ours - ref|| / ||ref - before|| (0 where neither moved);
+    the worst parameter of each and whether all are within the tolerance.
+    """
+    rows: dict[str, dict[str, float]] = {}
+    tolerances: dict[str, dict[str, float]] = {}
+    for pair in pairs:
+        tol = dict(TIGHT)
+        for prefix, overrides in (loose or {}).items():
+            if pair.name.startswith(prefix):
+                tol.update(overrides)
+        tolerances[pair.name] = tol
+        a, b = pair.our_value().double(), pair.theirs.detach().double()
+        diff = (a - b).abs()
+        moved = (b - before[pair.name]).norm()
+        dnorm = diff.norm()
+        atol = tol["first_step_atol"] if pair.name in first_step else tol["atol"]
+        rows[pair.name] = dict(
+            max_abs=float(diff.max()),
+            tol_ratio=float((diff / (atol + tol["rtol"] * b.abs())).max()),
+            update_rel=0.0 if float(dnorm) == 0.0 else float(dnorm / moved.clamp_min(1e-30)),
+            moved=float(moved),
+        )
+    worst_tol = max(rows, key=lambda k: rows[k]["tol_ratio"])
+    worst_upd = max(rows, key=lambda k: rows[k]["update_rel"] if rows[k]["moved"] > 0 else 0.0)
+    ok = all(
+        r["tol_ratio"] <= 1.0 and (r["moved"] == 0.0 or r["update_rel"] <= tolerances[name]["update_rtol"])
+        for name, r in rows.items()
+    )
+    return dict(
+        ok=ok,
+        worst_tol_ratio=rows[worst_tol]["tol_ratio"],
+        worst_tol_parameter=worst_tol,
+        worst_update_rel=rows[worst_upd]["update_rel"],
+        worst_update_parameter=worst_upd,
+        parameters=rows,
+    )
+
+
+def loss_rows(ours: dict[str, float], theirs: dict[str, float], names: dict[str, str]) -> dict[str, dict[str, float]]:
+    """``names``: our log key -> their metrics key; the losses both report this update."""
+    rows = {}
+    for our_key, their_key in names.items():
+        if our_key in ours and their_key in theirs:
+            a, b = float(ours[our_key]), float(theirs[their_key])
+            rows[our_key] = dict(ours=a, ref=b, abs=abs(a - b), rel=abs(a - b) / max(abs(b), 1e-30))
+    return rows
+
+
+def losses_ok(rows: dict[str, dict[str, float]], tol: dict[str, float] = TIGHT) -> bool:
+    return all(r["abs"] <= tol["loss_atol"] + tol["loss_rtol"] * abs(r["ref"]) for r in rows.values())
+
+
+# ------------------------------------------------------------------------------------------------ batches
+def state_batches(
+    seed: int, updates: int, batch_size: int, obs_dim: int, action_dim: int
+) -> Iterator[dict[str, th.Tensor]]:
+    rng = np.random.default_rng(seed)
+    for _ in range(updates):
+        yield dict(
+            obs=th.as_tensor(rng.normal(size=(batch_size, obs_dim)).astype(np.float32)),
+            action=th.as_tensor(rng.uniform(-1, 1, (batch_size, action_dim)).astype(np.float32)),
+            reward=th.as_tensor(rng.normal(size=(batch_size, 1)).astype(np.float32)),
+            discount=th.full((batch_size, 1), GAMMA**N_STEPS, dtype=th.float32),
+            next_obs=th.as_tensor(rng.normal(size=(batch_size, obs_dim)).astype(np.float32)),
+        )
+
+
+def pixel_batches(
+    seed: int, updates: int, batch_size: int, action_dim: int, shape: tuple[int, int, int] = (9, 84, 84)
+) -> Iterator[dict[str, th.Tensor]]:
+    rng = np.random.default_rng(seed)
+    for _ in range(updates):
+        yield dict(
+            obs=th.as_tensor(rng.integers(0, 256, (batch_size, *shape), dtype=np.uint8)),
+            action=th.as_tensor(rng.uniform(-1, 1, (batch_size, action_dim)).astype(np.float32)),
+            reward=th.as_tensor(rng.normal(size=(batch_size, 1)).astype(np.float32)),
+            discount=th.full((batch_size, 1), GAMMA**N_STEPS, dtype=th.float32),
+            next_obs=th.as_tensor(rng.integers(0, 256, (batch_size, *shape), dtype=np.uint8)),
+        )
+
+
+def samples(batch: dict[str, th.Tensor]) -> Any:
+    """Our replay sample of a batch: the n-step fields (the authors' agents read no 1-step field); no termination."""
+    from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
+
+    zeros = th.zeros_like(batch["reward"])
+    return HomomorphicReplayBufferSamples(
+        observations=batch["obs"],
+        actions=batch["action"],
+        next_observations=batch["next_obs"],
+        dones=zeros,
+        rewards=batch["reward"],
+        discounts=batch["discount"],
+        one_step_next_observations=batch["next_obs"],
+        one_step_rewards=batch["reward"],
+        one_step_dones=zeros,
+    )
+
+
+def reference_batch(batch: dict[str, th.Tensor]) -> Iterator[tuple[th.Tensor, ...]]:
+    """The reference's replay iterator of one batch: (obs, action, reward, discount, next_obs, next_discount)."""
+    return iter([(batch["obs"], batch["action"], batch["reward"], batch["discount"], batch["next_obs"], batch["discount"])])
+
+
+# ------------------------------------------------------------------------------------------------ the run
+@dataclasses.dataclass
+class Case:
+    """
+    One comparison: our model and the reference, their parameter pairs and optimisers, and one update of each.
+
+    :param sync: called before each update, puts the reference in our state (weights, Adam states, temperature)
+    :param ours_update: ``(batch, k) -> our logged losses``
+    :param reference_update: ``(batch, k) -> the reference's metrics``
+    :param loss_names: our log key -> their metrics key
+    """
+
+    name: str
+    pairs: list[Pair]
+    sync: Callable[[], set[str]]
+    ours_update: Callable[[dict[str, th.Tensor], int], dict[str, float]]
+    reference_update: Callable[[dict[str, th.Tensor], int], dict[str, float]]
+    loss_names: dict[str, str]
+    batches: Callable[[], Iterator[dict[str, th.Tensor]]]
+    settings: dict[str, Any]
+    #: parameter-name prefix -> looser tolerances (explained in the case's ``settings["loose_reason"]``)
+    loose: dict[str, dict[str, float]] | None = None
+
+
+def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
+    """
+    For each batch k: sync the reference to our state, seed, update ours, seed, update the reference (its draws
+    through :func:`reference_draws`), compare every parameter and the losses (tight). Timing of each update too.
+    """
+    steps = []
+    seconds = dict(ours=[], reference=[])
+    for k, batch in enumerate(case.batches(), start=1):
+        first_step = case.sync()
+        before = snapshot(case.pairs)
+        th.manual_seed(noise_seed + k)
+        t0 = time.perf_counter()
+        ours = case.ours_update(batch, k)
+        seconds["ours"].append(time.perf_counter() - t0)
+        th.manual_seed(noise_seed + k)
+        with reference_draws():
+            t0 = time.perf_counter()
+            theirs = case.reference_update(batch, k)
+            seconds["reference"].append(time.perf_counter() - t0)
+        params = compare_pairs(case.pairs, before, first_step, case.loose)
+        losses = loss_rows(ours, theirs, case.loss_names)
+        ok = params["ok"] and losses_ok(losses)
+        worst_loss = max((r["rel"] for r in losses.values()), default=0.0)
+        print(
+            f"  {case.name} update {k:2d}: {'OK' if ok else 'FAIL'} (worst tol_ratio {params['worst_tol_ratio']:.2e}"
+            f" at {params['worst_tol_parameter']}, worst update_rel {params['worst_update_rel']:.2e} at"
+            f" {params['worst_update_parameter']}, losses {len(losses)} worst rel {worst_loss:.1e})",
+            flush=True,
+        )
+        params_summary = {key: value for key, value in params.items() if key != "parameters"}
+        steps.append(dict(update=k, ok=ok, parameters=params_summary, losses=losses))
+    return dict(
+        name=case.name,
+        settings=case.settings,
+        loose_tolerances=case.loose,
+        ok=all(step["ok"] for step in steps),
+        n_losses_compared=min(len(step["losses"]) for step in steps),
+        worst_tol_ratio=max(step["parameters"]["worst_tol_ratio"] for step in steps),
+        worst_update_rel=max(step["parameters"]["worst_update_rel"] for step in steps),
+        worst_loss_rel=max((r["rel"] for step in steps for r in step["losses"].values()), default=0.0),
+        steps=steps,
+        seconds_per_update_in_check=dict(ours=float(np.median(seconds["ours"])), reference=float(np.median(seconds["reference"]))),
+    )
+
+
+def time_interleaved(
+    ours: Callable[[], Any], reference: Callable[[], Any], repeats: int, warmup: int = 2
+) -> dict[str, float]:
+    """Seconds per update, ours and the reference alternating (same threads, same process), medians."""
+    for _ in range(warmup):
+        ours()
+        reference()
+    times: dict[str, list[float]] = dict(ours=[], reference=[])
+    for _ in range(repeats):
+        for name, fn in (("ours", ours), ("reference", reference)):
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    out = {name: float(np.median(values)) for name, values in times.items()}
+    out["ratio"] = out["ours"] / out["reference"]
+    return out

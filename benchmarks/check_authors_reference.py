@@ -1,0 +1,186 @@
+"""
+Our ``defaults="authors"`` models against the DHPG authors' agents as released, update for update: the authors'
+agent imported from a checkout (not a dependency, not copied), ours with the same weights (copied into theirs), the
+same batches and the same random draws (``torch.manual_seed`` before each update on both sides; augmentation shifts
+and the lax bisimulation permutation included), each of ``--updates`` (10) updates compared from the same state
+(the reference put into our exact state before each update: weights, targets, the target actor, Adam moments and
+step counts, the temperature) at tight tolerances (``authors_reference_common.TIGHT``); pixels (9x84x84) and
+states, |A| = 1 and |A| > 1. Then (``--speed``) seconds per update, ours against the reference, interleaved in this
+process with the same threads, fp32 and bf16.
+
+    git clone https://github.com/sahandrez/homomorphic_policy_gradient /work/ref/hpg   # checked at bf24c87
+    OMP_NUM_THREADS=1 python benchmarks/check_authors_reference.py --hpg-path /work/ref/hpg [--algo hpg_sac drq]
+
+Each algorithm is a module ``benchmarks/authors_reference_<module>.py`` with ``ALGOS`` (``--algo`` name -> a function
+of the arguments returning its ``Case`` list) and optionally ``SPEED`` (see ``authors_reference_sac.py``);
+``MODULES`` below says which module holds which algorithm. Writes ``results/authors_reference.json`` (or
+``--output``) and prints a RESULTS table; exits 1 if any check is beyond its tolerance (or a requested algorithm's
+module is missing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from authors_reference_common import TIGHT, file_sha256, run_case, time_interleaved
+from common import machine, write_json
+
+#: --algo name -> the module (benchmarks/authors_reference_<module>.py) that defines it in its ALGOS
+MODULES: dict[str, str] = {
+    "hpg_td3": "authors_reference_hpg_td3",
+    "hpg_sac": "authors_reference_sac",
+    "drq": "authors_reference_sac",
+    "dbc": "authors_reference_dbc",
+    "deepmdp": "authors_reference_deepmdp",
+    "sac_ae": "authors_reference_sac_ae",
+}
+
+
+def algo_module(algo: str) -> Any | None:
+    try:
+        module = importlib.import_module(MODULES[algo])
+    except ModuleNotFoundError as error:
+        if error.name == MODULES[algo]:
+            return None
+        raise
+    return module if algo in getattr(module, "ALGOS", {}) else None
+
+
+def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Seconds per update of ours and of the reference, interleaved, fp32 and (where supported) bf16."""
+    from sb3_hpg.common.precision import check_mixed_precision
+
+    rows = []
+    builder = getattr(module, "SPEED", {}).get(algo)
+    if builder is None:
+        return rows
+    for pixels in args.observations:
+        for action_dim in args.action_dims:
+            for precision in ("fp32", "bf16"):
+                mp = None if precision == "fp32" else "bf16"
+                if mp is not None:
+                    try:
+                        check_mixed_precision(mp, th.device("cpu"))
+                    except (ValueError, RuntimeError) as error:
+                        rows.append(dict(algo=algo, pixels=pixels, action_dim=action_dim, precision=precision, skipped=str(error)))
+                        continue
+                case = builder(args, pixels, action_dim, mp)
+                batch = next(iter(case.batches()))
+                counter = {"ours": 0, "reference": 0}
+
+                def ours() -> None:
+                    counter["ours"] += 1
+                    case.ours_update(batch, counter["ours"])
+
+                def reference() -> None:
+                    counter["reference"] += 1
+                    if mp is None:
+                        case.reference_update(batch, counter["reference"])
+                    else:
+                        with th.autocast("cpu", dtype=th.bfloat16):
+                            case.reference_update(batch, counter["reference"])
+
+                timing = time_interleaved(ours, reference, repeats=args.speed_repeats)
+                row = dict(algo=algo, pixels=pixels, action_dim=action_dim, precision=precision, **timing)
+                print(
+                    f"  speed {algo} {'pixels' if pixels else 'states'} |A|={action_dim} {precision}:"
+                    f" ours {timing['ours'] * 1e3:.1f} ms, reference {timing['reference'] * 1e3:.1f} ms,"
+                    f" ratio {timing['ratio']:.2f}",
+                    flush=True,
+                )
+                rows.append(row)
+    return rows
+
+
+def print_table(results: list[dict[str, Any]], speeds: list[dict[str, Any]]) -> None:
+    print("\n| case | updates | result | worst elementwise / tol | worst weight-change rel. diff | losses compared | worst loss rel. diff |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        print(
+            f"| {r['name']} | {len(r['steps'])} | {'OK' if r['ok'] else 'FAIL'} | {r['worst_tol_ratio']:.2e} |"
+            f" {r['worst_update_rel']:.2e} | {r['n_losses_compared']} | {r['worst_loss_rel']:.1e} |"
+        )
+    if speeds:
+        print("\n| algo | obs | \\|A\\| | precision | ours (ms) | reference (ms) | ours / reference |")
+        print("|---|---|---|---|---|---|---|")
+        for s in speeds:
+            obs = "pixels" if s["pixels"] else "states"
+            if "skipped" in s:
+                print(f"| {s['algo']} | {obs} | {s['action_dim']} | {s['precision']} | skipped: {s['skipped']} | | |")
+                continue
+            print(
+                f"| {s['algo']} | {obs} | {s['action_dim']} | {s['precision']} | {s['ours'] * 1e3:.1f} |"
+                f" {s['reference'] * 1e3:.1f} | {s['ratio']:.2f} |"
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    parser.add_argument("--hpg-path", type=Path, required=True, help="checkout of the authors' code")
+    parser.add_argument("--algo", nargs="+", choices=list(MODULES), default=list(MODULES))
+    parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--batch-size", type=int, default=256, help="batch of the state cases")
+    parser.add_argument("--pixel-batch-size", type=int, default=256, help="batch of the pixel cases")
+    parser.add_argument("--obs-dim", type=int, default=17, help="state dimension of the state cases")
+    parser.add_argument("--action-dims", type=int, nargs="+", default=[1, 6])
+    parser.add_argument("--observations", nargs="+", choices=["states", "pixels"], default=["states", "pixels"])
+    parser.add_argument("--batch-seed", type=int, default=0)
+    parser.add_argument("--noise-seed", type=int, default=1000, help="torch.manual_seed(noise_seed + k) before update k")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--speed", action="store_true", help="also time the updates (interleaved, fp32 and bf16)")
+    parser.add_argument("--speed-repeats", type=int, default=10)
+    parser.add_argument("--output", default="authors_reference.json", help="file name under benchmarks/results")
+    args = parser.parse_args()
+    if args.updates < 1:
+        parser.error("--updates must be >= 1")
+    args.hpg_path = args.hpg_path.resolve()
+    args.observations = [o == "pixels" for o in args.observations]
+    th.set_num_threads(args.threads)
+
+    results: list[dict[str, Any]] = []
+    speeds: list[dict[str, Any]] = []
+    missing: list[str] = []
+    explicit = "--algo" in sys.argv
+    for algo in args.algo:
+        module = algo_module(algo)
+        if module is None:
+            missing.append(algo)
+            print(f"{algo}: no module benchmarks/{MODULES[algo]}.py defining it (not checked)", flush=True)
+            continue
+        print(f"{algo}: {args.updates} updates per case, each from the same state", flush=True)
+        for case in module.ALGOS[algo](args):
+            results.append(run_case(case, args.noise_seed))
+        if args.speed:
+            speeds.extend(speed(module, algo, args))
+    print_table(results, speeds)
+    ok = all(r["ok"] for r in results) and not (explicit and missing)
+    data = dict(
+        command=" ".join(["python", "benchmarks/check_authors_reference.py", *sys.argv[1:]]),
+        settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        tolerances=dict(tight=TIGHT),
+        reference=dict(
+            path=str(args.hpg_path),
+            files={
+                name: file_sha256(args.hpg_path / name)
+                for name in ("agents/sac.py", "agents/stochastic_hpg.py", "models/core.py", "models/transition_model.py", "models/cnn.py", "utils/utils.py")
+                if (args.hpg_path / name).is_file()
+            },
+        ),
+        results=results,
+        speed=speeds,
+        not_checked=missing,
+        ok=ok,
+        machine=machine(),
+    )
+    path = write_json(args.output, data)
+    print(f"{'OK' if ok else 'FAIL'}: wrote {path}")
+    sys.exit(0 if ok else 1)
+
+
+if __name__ == "__main__":
+    main()
