@@ -92,7 +92,11 @@ def algorithm_options(cls: type) -> list[tuple[str, str, str, str]]:
     rows, seen = [], set()
     for _, signature in constructor_chain(cls):
         for name, parameter in signature.parameters.items():
-            if name in SKIPPED_ARGUMENTS or name in seen or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+            if (
+                name in SKIPPED_ARGUMENTS
+                or name in seen
+                or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL)
+            ):
                 continue
             seen.add(name)
             default = _format_default(parameter.default)
@@ -107,7 +111,9 @@ def algorithm_options(cls: type) -> list[tuple[str, str, str, str]]:
             if field.name in seen:
                 continue
             seen.add(field.name)
-            rows.append((field.name, _format_default(field.default), documented.get(field.name, ""), "AbstractSideOptions"))
+            rows.append(
+                (field.name, _format_default(field.default), documented.get(field.name, ""), "AbstractSideOptions")
+            )
     return rows
 
 
@@ -118,7 +124,11 @@ def policy_options(cls: type) -> list[tuple[str, str, str, str]]:
     rows, seen = [], set()
     for _, signature in constructor_chain(base):
         for name, parameter in signature.parameters.items():
-            if name in SKIPPED_ARGUMENTS or name in seen or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+            if (
+                name in SKIPPED_ARGUMENTS
+                or name in seen
+                or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL)
+            ):
                 continue
             seen.add(name)
             defaults = []
@@ -190,7 +200,7 @@ def registry_spaces(cache_dir: Path) -> dict[str, dict[str, str]]:
     """
     import gymnasium
 
-    import hpg_envs  # noqa: F401 (registers the ids)
+    import hpg_envs
 
     ids = sorted(i for i, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("hpg_envs."))
     versions = []
