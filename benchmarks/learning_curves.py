@@ -56,10 +56,10 @@ STATES_TABLES: dict[str, dict[str, Any]] = {
     "sac": dict(
         learning_rate=3e-4, ent_coef="auto", target_update_interval=1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)"
     ),
-    "hpg_sac": dict(
-        defaults="states", **{k: v for k, v in SAC_TABLES["states"].items() if k not in _SHARED_KEYS},
-        abstract_policy="separate", lifting_coef=1.0,
-    ),
+    "hpg_sac": {
+        "defaults": "states", **{k: v for k, v in SAC_TABLES["states"].items() if k not in _SHARED_KEYS},
+        "abstract_policy": "separate", "lifting_coef": 1.0,
+    },
     "td3": dict(
         learning_rate=1e-3, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5,
         noise_type="linear-normal", noise_std=0.1, noise_std_final=0.1, replay_buffer_kwargs="dict(n_steps=1, gamma=0.99)",
@@ -102,6 +102,8 @@ def algo_spec(
 
     :raises ValueError: an unknown name or token
     """
+    if table == "authors":
+        return authors_spec(name, true_homomorphism)
     token_keys: set[str] = set()
     algo, params, policy_kwargs = _algo_spec(name, steps, hidden, true_homomorphism, token_keys)
     if table == "states":
@@ -110,8 +112,48 @@ def algo_spec(
         # the state table replaces the schedule and noise keys of the shared configuration; tokens stay on top
         params = {**STATES_TABLES[algo], **{key: value for key, value in params.items() if key in token_keys}}
     elif table != "shared":
-        raise ValueError(f"unknown table {table!r}: 'shared' or 'states'")
+        raise ValueError(f"unknown table {table!r}: 'shared', 'states' or 'authors'")
     return algo, params, policy_kwargs
+
+
+#: the tokens of ``--table authors`` (on top of ``defaults="authors"``)
+AUTHORS_TOKENS = ("ablation", "true", "collapse")
+
+
+def authors_spec(name: str, true_homomorphism: dict | None = None) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """
+    ``--table authors``: ``hpg_td3`` / ``hpg_sac`` at ``defaults="authors"`` (the authors' released agents), with the
+    table's values also given as hyper-parameters so that the zoo file's keys (the paper's table) do not replace
+    them; tokens ``ablation`` (``abstract_side=False``: for ``hpg_sac`` the authors' SAC agent, ``DrQ(defaults=
+    "authors")``), ``true`` (``--true-homomorphism``) and ``collapse`` (1-d abstract action). SB3's ``td3`` / ``sac``
+    keep their own settings (:data:`STATES_TABLES` with :data:`STATES_SHARED`).
+    """
+    if name in ("td3", "sac"):
+        return name, {**STATES_SHARED, **STATES_TABLES[name]}, dict(net_arch=list(HIDDEN))
+    family = "hpg_td3" if name.startswith("hpg_td3") else "hpg_sac" if name.startswith("hpg_sac") else None
+    if family is None:
+        raise ValueError(f"unknown algorithm configuration {name!r}")
+    table = (TD3_TABLES if family == "hpg_td3" else SAC_TABLES).get("authors")
+    if table is None:
+        raise ValueError(f"{family} has no 'authors' table")
+    # buffer_size: the suite's shared value (the run's length; no sample is ever dropped either way)
+    params: dict[str, Any] = {
+        "defaults": "authors",
+        **{k: v for k, v in table.items() if k not in ("policy_kwargs", "buffer_size")},
+    }
+    policy_kwargs: dict[str, Any] = dict(table.get("policy_kwargs", {}))
+    for token in name.split("_")[2:]:
+        if token == "ablation":
+            params["abstract_side"] = False
+        elif token == "collapse":
+            policy_kwargs["abstract_action_dim"] = 1
+        elif token == "true":
+            if true_homomorphism is None:
+                raise ValueError("the 'true' token needs --true-homomorphism")
+            policy_kwargs["true_homomorphism"] = true_homomorphism
+        else:
+            raise ValueError(f"unknown token {token!r} in {name!r} for --table authors (tokens: {AUTHORS_TOKENS})")
+    return family, params, policy_kwargs
 
 
 def _algo_spec(
@@ -218,8 +260,11 @@ def suite_command(args: argparse.Namespace, folder: Path) -> list[str]:
         params["policy_kwargs"] = f"dict({', '.join(f'{k}={v!r}' for k, v in policy_kwargs.items())})"
         algos.append(name if name == algo else f"{name}={algo}")
         algo_params += ["--algo-params", name, *zoo_items(params)]
-    shared = dict(SHARED if args.table == "shared" else STATES_SHARED)
-    shared.update(train_freq=args.train_freq, buffer_size=max(args.steps, 1000))
+    if args.table == "authors":  # each arm's own table (the authors' train_freq, n-step, batch, ...)
+        shared: dict[str, Any] = dict(buffer_size=max(args.steps, 1000))
+    else:
+        shared = dict(SHARED if args.table == "shared" else STATES_SHARED)
+        shared.update(train_freq=args.train_freq, buffer_size=max(args.steps, 1000))
     return [
         sys.executable, "-m", "sb3_hpg.zoo", "suite", "--algos", *algos, *algo_params,
         "--envs", args.env, "--seeds", *map(str, args.seeds), "-f", str(folder), "-n", str(args.steps),
@@ -250,10 +295,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--table",
-        choices=("shared", "states"),
+        choices=("shared", "states", "authors"),
         default="shared",
         help="shared: SHARED for every algorithm (the paper's schedule for DHPG); states: each family's state "
-        "defaults (HomomorphicSAC / HomomorphicTD3 defaults='states', SB3's SAC / TD3 settings)",
+        "defaults (HomomorphicSAC / HomomorphicTD3 defaults='states', SB3's SAC / TD3 settings); authors: "
+        "defaults='authors' (the authors' released agents; --train-freq is ignored), SB3's SAC / TD3 at their own",
     )
     parser.add_argument("--dry-run", action="store_true", help="print the suite command, run nothing")
     # flags of the earlier form (RESULTS.md's commands): the suite always resumes and always saves the final models
