@@ -102,6 +102,19 @@ def test_readme_is_short_and_holds_the_two_commands() -> None:
         assert command in text, f"README.md lacks the command {command!r}"
 
 
+def test_every_lab_notebook_section_has_a_status() -> None:
+    """benchmarks/RESULTS.md: a summary first, and under every ``##`` heading a current / superseded mark."""
+    lines = (ROOT / "benchmarks" / "RESULTS.md").read_text().splitlines()
+    headings = [number for number, line in enumerate(lines) if line.startswith("## ")]
+    assert headings and lines[headings[0]].startswith("## Summary"), "RESULTS.md must open with its summary"
+    missing = []
+    for number in headings:
+        following = next((line for line in lines[number + 1 :] if line.strip()), "")
+        if not re.match(r"^\*\*Status: (current|superseded)", following):
+            missing.append(lines[number])
+    assert not missing, "sections without a status line:\n" + "\n".join(missing)
+
+
 def test_no_page_refers_to_work_items_load_or_outside_files() -> None:
     problems = []
     for path in doc_files():
