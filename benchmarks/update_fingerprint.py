@@ -20,7 +20,7 @@ from pathlib import Path
 import gymnasium as gym
 import torch as th
 
-from sb3_hpg import DBC, SACAE, DeepMDP, HomomorphicSAC, HomomorphicTD3
+from sb3_hpg import DBC, SACAE, DeepMDP, DrQ, HomomorphicSAC, HomomorphicTD3
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from algo_helpers import make_model
@@ -61,6 +61,22 @@ CASES: dict[str, Callable] = {
     "dbc_cnn": lambda: representation(DBC, True),
     "deepmdp_mlp": lambda: representation(DeepMDP, False),
     "sacae_cnn": lambda: representation(SACAE, True),
+    # the authors' tables (pinned in tests/test_sac_authors.py: CI cannot run the reference check)
+    "drq_authors_mlp": lambda: DrQ(
+        "MlpPolicy",
+        gym.make("Pendulum-v1"),
+        defaults="authors",
+        n_steps=3,
+        learning_starts=64,
+        batch_size=16,
+        buffer_size=500,
+        policy_kwargs=dict(net_arch=[32, 32]),
+        seed=0,
+    ),
+    "hsac_authors_mlp": lambda: make_model(HomomorphicSAC, pixels=False, defaults="authors", lifting_samples=8),
+    "hsac_authors_cnn_aug": lambda: make_model(
+        HomomorphicSAC, pixels=True, defaults="authors", augment_images=True, lifting_samples=8
+    ),
 }
 
 

@@ -1,0 +1,173 @@
+"""The SAC family's ``defaults="authors"``: DrQ (the authors' agents/sac.py) and HomomorphicSAC (agents/stochastic_hpg.py)."""
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from algo_helpers import make_model
+from toy_envs import PointImageEnv
+
+from sb3_hpg import DrQ, HomomorphicSAC
+from sb3_hpg.drq.algo import DEFAULT_TABLES as DRQ_TABLES
+from sb3_hpg.drq.policies import squash_log_std
+from sb3_hpg.sac.algo import DEFAULT_TABLES as HSAC_TABLES
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+#: fingerprints of the authors' updates (benchmarks/update_fingerprint.py, one torch thread); the reference check
+#: (benchmarks/check_authors_reference.py) needs the authors' checkout, which CI cannot fetch: a change of these
+#: updates must be a decision, re-checked against the reference and re-pinned here
+PINNED = {
+    "drq_authors_mlp": "5da73ed169705029",
+    "hsac_authors_mlp": "b76feee6791779ae",
+    "hsac_authors_cnn_aug": "7f09ba523de0e0ab",
+}
+
+
+def small_drq(**kwargs):
+    kwargs = {"learning_starts": 64, "batch_size": 16, "buffer_size": 500, "seed": 0, **kwargs}
+    policy_kwargs = {"net_arch": [32, 32], **kwargs.pop("policy_kwargs", {})}
+    return DrQ("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs=policy_kwargs, **kwargs)
+
+
+def test_drq_tables() -> None:
+    default = small_drq()
+    assert (default.learning_rate, default.batch_size, default.n_steps, default.critic_loss_scale) == (1e-3, 16, 1, 0.5)
+    assert default.temperature_loss == "log_alpha" and default.target_encoder and not default.target_actor
+    assert default.actor_target is None and default.policy.log_std_squash == "clamp"
+    assert default.ent_coef_optimizer.defaults["betas"] == (0.9, 0.999)
+    authors = small_drq(defaults="authors")
+    table = DRQ_TABLES["authors"]
+    assert authors.learning_rate == table["learning_rate"] and authors.n_steps == 3
+    assert authors.critic_loss_scale == 1.0 and authors.temperature_loss == "alpha" and not authors.target_encoder
+    assert authors.ent_coef_optimizer.defaults["betas"] == (0.5, 0.999)
+    assert authors.ent_coef_optimizer.param_groups[0]["lr"] == pytest.approx(0.1)
+    assert float(authors.log_ent_coef.detach().exp()) == pytest.approx(0.01)
+    policy = authors.policy
+    assert (policy.log_std_squash, policy.log_std_bounds, policy.weight_init) == ("tanh", (-10.0, 2.0), "orthogonal")
+    assert policy.net_arch == [32, 32]  # the user's policy_kwargs win over the table's
+    assert authors.augment_images is False
+    # a given argument wins over the table
+    assert small_drq(defaults="authors", critic_loss_scale=0.5, target_actor=True).actor_target is not None
+
+
+@pytest.mark.parametrize(
+    "kwargs, option",
+    [
+        (dict(defaults="paper"), "defaults"),
+        (dict(critic_loss_scale=0), "critic_loss_scale"),
+        (dict(critic_loss_scale="1"), "critic_loss_scale"),
+        (dict(temperature_loss="exp"), "temperature_loss"),
+        (dict(ent_coef_betas=(0.9,)), "ent_coef_betas"),
+        (dict(ent_coef_betas=(1.0, 0.999)), "ent_coef_betas"),
+        (dict(target_actor="yes"), "target_actor"),
+        (dict(target_encoder=1), "target_encoder"),
+        (dict(policy_kwargs=dict(log_std_squash="sigmoid")), "log_std_squash"),
+        (dict(policy_kwargs=dict(log_std_bounds=(2, -10))), "log_std_bounds"),
+        (dict(policy_kwargs=dict(weight_init="xavier")), "weight_init"),
+    ],
+)
+def test_drq_bad_options(kwargs, option) -> None:
+    with pytest.raises(ValueError, match=option):
+        small_drq(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, option",
+    [
+        (dict(lifting_reduction="max"), "lifting_reduction"),
+        (dict(abstract_actor_update="before"), "abstract_actor_update"),
+        (dict(abstract_actor_update="after", abstract_policy="pushforward"), "abstract_actor_update"),
+        (dict(abstract_critic_update="after", single_critic=True), "abstract_critic_update"),
+        (dict(temperature_loss="x"), "temperature_loss"),
+    ],
+)
+def test_homomorphic_sac_bad_options(kwargs, option) -> None:
+    with pytest.raises(ValueError, match=option):
+        make_model(HomomorphicSAC, pixels=False, **kwargs)
+
+
+def test_log_std_squash_tanh_maps_zero_to_the_midpoint() -> None:
+    zero = th.zeros(3)
+    assert th.allclose(squash_log_std(zero, "tanh", (-10.0, 2.0)), th.full((3,), -4.0))
+    assert th.equal(squash_log_std(th.tensor([-30.0, 0.0, 5.0])), th.tensor([-20.0, 0.0, 2.0]))
+
+
+def test_target_actor_is_polyak_averaged_saved_and_loaded(tmp_path) -> None:
+    model = small_drq(target_actor=True, tau=0.5, target_update_interval=1, policy_delay=1)
+    target = model.policy.actor_target
+    assert target is not None and target.features_extractor is model.policy.critic_target.features_extractor
+    before = target.mu.weight.detach().clone()
+    model.learn(100)
+    assert not th.equal(before, target.mu.weight) and not th.equal(target.mu.weight, model.actor.mu.weight)
+    model.save(tmp_path / "drq")
+    loaded = DrQ.load(tmp_path / "drq")
+    assert loaded.target_actor and th.equal(loaded.policy.actor_target.mu.weight, target.mu.weight)
+    obs = np.zeros(3, np.float32)
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_homomorphic_sac_authors_table(tmp_path) -> None:
+    model = make_model(HomomorphicSAC, pixels=False, defaults="authors", lifting_samples=8)
+    table = HSAC_TABLES["authors"]
+    for name in (
+        "lift_to",
+        "lifting_coef",
+        "lifting_reduction",
+        "abstract_actor_update",
+        "target_actor",
+        "critic_loss_scale",
+        "temperature_loss",
+        "target_encoder",
+        "abstract_critic_update",
+        "detach_abstract_critic_inputs",
+        "lax_distance",
+        "model_targets",
+        "lax_transition_weight",
+    ):
+        assert getattr(model, name) == table[name], name
+    assert model.policy.actor_target is not None and model.policy.homomorphism.transition_model.sigma_form == "sigmoid"
+    assert type(model.policy.abstract_actor).__name__ == "DrQActor" and model.policy.abstract_actor.log_std_squash == "tanh"
+    model.learn(120)
+    assert {"lifting_loss", "abstract_critic_loss", "abstract_actor_loss"} <= set(model.last_train_logs)
+    model.save(tmp_path / "hsac")
+    loaded = HomomorphicSAC.load(tmp_path / "hsac")
+    assert loaded.abstract_actor_update == "after" and loaded.lifting_reduction == "mean"
+    # the paper's algorithm 1 with the table: lift_to="both" (actual samples then from the online actor)
+    both = make_model(HomomorphicSAC, pixels=False, defaults="authors", lift_to="both", lifting_samples=8)
+    both.learn(100)
+
+
+@pytest.mark.parametrize("pixels", [False, True])
+def test_authors_ablation_is_drq_authors_with_the_target_actor_bit_for_bit(pixels: bool) -> None:
+    """HomomorphicSAC(authors, abstract_side=False) is DrQ(authors) plus the two rows where their agents differ."""
+    small = dict(net_arch=[32, 32])
+    env = (lambda: PointImageEnv(size=16, max_steps=20)) if pixels else (lambda: gym.make("Pendulum-v1"))
+    common = dict(learning_starts=64, batch_size=16, buffer_size=500, seed=0, defaults="authors")
+    policy = "CnnPolicy" if pixels else "MlpPolicy"
+    if pixels:
+        small["features_extractor_kwargs"] = dict(features_dim=16)
+    ablation = HomomorphicSAC(policy, env(), abstract_side=False, policy_kwargs=dict(small), **common)
+    ablation.learn(200)  # built and trained in turn: each seeds the global generators when built
+    drq = DrQ(policy, env(), target_actor=True, ent_coef_betas=(0.9, 0.999), policy_kwargs=dict(small), **common)
+    drq.learn(200)
+    a, b = ablation.policy.state_dict(), drq.policy.state_dict()
+    assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+    assert th.equal(ablation.log_ent_coef, drq.log_ent_coef)
+
+
+@pytest.mark.parametrize("case", list(PINNED))
+def test_authors_update_fingerprints(case: str) -> None:
+    import update_fingerprint
+
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        model = update_fingerprint.CASES[case]()
+        model.learn(200)
+        assert update_fingerprint.digest(model) == PINNED[case]
+    finally:
+        th.set_num_threads(threads)
