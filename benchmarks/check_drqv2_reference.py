@@ -10,7 +10,8 @@ losses of every update and all parameters after 1 and after ``--updates`` (10) u
 The reference is neither a dependency nor copied here: ``drqv2.py`` and its ``utils.py`` are imported from the
 checkout (``hydra`` and ``omegaconf``, imported there but unused by the agent, are stubbed if not installed; the
 checkout is not modified). Image augmentation is off on both sides (ours ``augment_images=False``, the reference's
-``aug`` replaced by the identity), so the comparison covers the encoder, actor, critic, target critic, n-step TD
+``aug`` replaced by the identity; ``--augment``: on both sides, theirs rounded to integers, as its bilinear shift at
+the pixel-centre grid is an integer shift up to float error), so the comparison covers the encoder, actor, critic, target critic, n-step TD
 target, clipped noise, the straight-through clamp of DrQ-v2's ``TruncatedNormal``, the optimisers and the Polyak
 update. Batches: uint8 images (B, 9, 84, 84), uniform actions, rewards N(0, 1), discount 0.99**3, no termination, one
 fresh batch per update from a fixed numpy seed; constant exploration SD 0.2, clip 0.3. CPU, fp32.
@@ -33,6 +34,10 @@ whose gradient is near zero; the difference then grows. F, a pure rounding chang
 the weight change in 10 updates at |A| = 6 (batch 256), while at |A| = 1 F stays on R and O drifts from both by up to
 2 %, although every one of O's updates matches S tightly. So neither max |dw| nor a multiple of F's drift after 10
 updates is a valid criterion; the per-update checks from the same state are.
+
+Also checked: the augmentation (ours against ``RandomShiftsAug`` on the same images and RNG state: the same shifts)
+and the warm-up actions (DrQ-v2's ``act`` before ``num_expl_steps`` against what our DrQV2 stores before
+``learning_starts``: both uniform on [-1, 1], Kolmogorov-Smirnov test).
 
 Writes ``results/drqv2_reference.json``; exits 1 if any check is beyond its tolerance.
 """
@@ -115,8 +120,56 @@ def make_reference(drqv2: types.ModuleType, args: argparse.Namespace) -> Any:
         stddev_clip=args.stddev_clip,
         use_tb=True,  # the losses are returned in the metrics only with use_tb
     )
-    agent.aug = nn.Identity()  # augmentation off (ours: augment_images=False)
+    if args.augment:  # their bilinear shift rounded: the exact integer shift up to grid_sample's float error
+        aug = agent.aug
+        agent.aug = lambda x: aug(x).round()
+    else:
+        agent.aug = nn.Identity()  # augmentation off (ours: augment_images=False)
     return agent
+
+
+def check_augmentation(drqv2: types.ModuleType, seed: int = 5) -> dict[str, Any]:
+    """Ours against DrQ-v2's ``RandomShiftsAug`` on the same images and RNG state: the same shifts."""
+    from sb3_hpg.common.augmentation import random_shift
+
+    images = th.randint(0, 256, (64, 9, 84, 84), dtype=th.uint8)
+    th.manual_seed(seed)
+    reference = drqv2.RandomShiftsAug(pad=4)(images.float())
+    th.manual_seed(seed)
+    ours = random_shift(images, 4).float()
+    max_abs = float((reference - ours).abs().max())
+    same = bool(th.equal(reference.round(), ours))
+    return dict(max_abs_grey_levels=max_abs, same_after_rounding=same, ok=same and max_abs < 0.01)
+
+
+def check_warmup(drqv2: types.ModuleType, args: argparse.Namespace, n_steps: int = 500) -> dict[str, Any]:
+    """
+    The warm-up actions: DrQ-v2's ``act`` before ``num_expl_steps`` (uniform on [-1, 1]) against the actions our DrQV2
+    stores before ``learning_starts`` (``uniform_warmup=True``): share at the bounds, mean |a| and a two-sample
+    Kolmogorov-Smirnov test on the pooled components.
+    """
+    from scipy.stats import ks_2samp
+
+    from sb3_hpg import DrQV2
+
+    agent = drqv2.DrQV2Agent(
+        obs_shape=(9, 84, 84), action_shape=(args.action_dim,), device="cpu", lr=args.lr, feature_dim=args.feature_dim,
+        hidden_dim=64, critic_target_tau=args.tau, num_expl_steps=10**9, update_every_steps=1,
+        stddev_schedule="1.0", stddev_clip=args.stddev_clip, use_tb=False,
+    )  # fmt: skip
+    obs = np.zeros((9, 84, 84), np.uint8)
+    with th.no_grad():
+        theirs = np.concatenate([agent.act(obs, step=0, eval_mode=False) for _ in range(n_steps)])
+    model = DrQV2("MlpPolicy", StatesEnv(args.action_dim), learning_starts=n_steps, buffer_size=n_steps + 1, seed=0)
+    model.learn(n_steps)
+    ours = model.replay_buffer.actions[:n_steps].reshape(-1)
+    test = ks_2samp(ours, theirs)
+    rows = {
+        name: dict(at_bounds=float(np.mean(np.abs(a) > 0.999)), mean_abs=float(np.mean(np.abs(a))))
+        for name, a in (("ours", ours), ("reference", theirs))
+    }
+    ok = rows["ours"]["at_bounds"] < 0.01 and abs(rows["ours"]["mean_abs"] - 0.5) < 0.03 and test.pvalue > 1e-3
+    return dict(**rows, ks_statistic=float(test.statistic), ks_pvalue=float(test.pvalue), ok=bool(ok))
 
 
 def fuse_reference_optimisers(agent: Any) -> None:
@@ -172,6 +225,21 @@ class ImageEnv(gym.Env):
         return np.zeros((9, 84, 84), np.uint8), 0.0, False, False, {}
 
 
+class StatesEnv(gym.Env):
+    """A state env of spaces only (the warm-up check: actions only)."""
+
+    def __init__(self, action_dim: int) -> None:
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        return np.zeros(4, np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        return np.zeros(4, np.float32), 0.0, False, False, {}
+
+
 def make_ours(args: argparse.Namespace) -> Any:
     from sb3_hpg import DrQV2
 
@@ -190,7 +258,7 @@ def make_ours(args: argparse.Namespace) -> Any:
         target_noise_clip=args.stddev_clip,
         exploration_noise_initial=args.stddev,
         exploration_noise_final=args.stddev,
-        augment_images=False,
+        augment_images=args.augment,
         target_encoder=False,
         policy_kwargs=dict(
             net_arch=[args.hidden_dim, args.hidden_dim], features_extractor_kwargs=dict(features_dim=args.feature_dim)
@@ -255,6 +323,7 @@ def check_coverage(model: Any, groups: dict[str, nn.Module]) -> list[str]:
     """
     covered = {id(p) for module in groups.values() for p in module.parameters()}
     unused = {id(p) for p in model.policy.critic_target.features_extractor.parameters()}
+    unused |= {id(p) for p in model.policy.actor_target.parameters()}  # SB3's target actor: unused by DrQ-v2's update
     return [name for name, p in model.policy.named_parameters() if id(p) not in covered | unused]
 
 
@@ -480,6 +549,9 @@ def main() -> None:
         "--noise-seed", type=int, default=1000, help="torch.manual_seed(noise_seed + k) before update k"
     )
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--augment", action="store_true", help="with DrQ-v2's augmentation on both sides (theirs rounded to integers)"
+    )
     parser.add_argument("--output", default="drqv2_reference.json", help="file name under benchmarks/results")
     args = parser.parse_args()
     if args.updates < 1:
@@ -499,9 +571,15 @@ def main() -> None:
     assert not unequal, f"weights differ before the first update: {unequal}"
 
     print(f"DrQV2 (ours) vs DrQ-v2 reference: batch {args.batch_size}, |A| {args.action_dim}, {args.updates} updates")
+    augmentation = check_augmentation(drqv2)
+    print(f"augmentation (same images, same RNG state): {augmentation}")
+    warmup = check_warmup(drqv2, args)
+    print(f"warm-up actions: {warmup}")
     result = run(model, ref, args)
     report(result, args)
     ok = result["checkpoints"]["1"]["ok"] and result["stepwise_ok"] and result["checkpoints"][str(args.updates)]["ok"]
+    ok = ok and augmentation["ok"] and warmup["ok"]
+    result.update(augmentation=augmentation, warmup=warmup)
     data: dict[str, Any] = dict(
         command=" ".join(["python", "benchmarks/check_drqv2_reference.py", *sys.argv[1:]]),
         settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
