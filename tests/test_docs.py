@@ -1,13 +1,16 @@
 """
 The documentation (README.md and the Sphinx site in docs/) as a user meets it:
 
-- the site builds with warnings as errors (``sphinx-build -W``; this also resolves every ``:doc:`` / ``:ref:`` link,
-  image and autodoc target, and the generated option, environment and command tables);
+- the site builds with warnings as errors (``sphinx-build -W -b html``; this also resolves every ``:doc:`` /
+  ``:ref:`` link, image and autodoc target, and the generated option, environment and command tables); the build runs
+  in its own process beside the examples' process (two cores: the pair takes the longer one's time);
+- the environment table's committed spaces (``docs/_ext/env_table.json``) hold exactly the registered ids (cheap:
+  no env is built); ``-m slow``: they are what the built envs say (every env built, ~15 s);
 - every Python example in README.md and docs/ runs: each ```` ```python ```` block of a Markdown file and each
   ``.. code-block:: python`` block of a page, in a fresh namespace, in a temporary folder, one subprocess for all.
   **Marker:** every ``.learn(N)`` / ``.learn(total_timesteps=N)`` with a literal N is run with N = ``TINY_STEPS``
   and every literal ``learning_starts=N`` with N = ``TINY_STEPS // 2`` (so that such an example still makes
-  gradient steps): write examples with the real numbers as literals and they stay cheap here;
+  ``TINY_STEPS // 2`` gradient steps): write examples with the real numbers as literals and they stay cheap here;
 - README.md stays within 150 lines and holds the two commands verbatim;
 - relative links of the Markdown files point to files (and headings) that exist, and every "file -- function"
   citation of the pages' implementation details names a file and a definition that exist;
@@ -21,12 +24,15 @@ import re
 import subprocess
 import sys
 import textwrap
+from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 README = ROOT / "README.md"
-TINY_STEPS = 64
+TINY_STEPS = 16
 MAX_README_LINES = 150
 README_COMMANDS = (
     'python3 -m pip install -q "torch==2.13.0" -e ".[suite]" && python3 -m sb3_hpg.demo',
@@ -184,7 +190,76 @@ print(json.dumps(failures), file=open(sys.argv[2], "w"))
 """
 
 
-def test_every_python_example_runs(tmp_path: Path) -> None:
+def _env() -> dict[str, str]:
+    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
+
+
+class SphinxBuild:
+    """``sphinx-build -W --keep-going -b html`` of docs/, started at once in its own process; :meth:`wait` its
+    exit status and stderr."""
+
+    def __init__(self, folder: Path) -> None:
+        self.html = folder / "html"
+        self._stderr = folder / "stderr.txt"
+        command = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", "-d"]
+        command += [str(folder / "doctrees"), str(DOCS), str(self.html)]
+        with self._stderr.open("w") as stderr:
+            self._process = subprocess.Popen(
+                command, cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=stderr, text=True
+            )
+
+    def wait(self, timeout: float = 600) -> tuple[int, str]:
+        returncode = self._process.wait(timeout=timeout)
+        return returncode, self._stderr.read_text()
+
+    def stop(self) -> None:
+        if self._process.poll() is None:
+            self._process.kill()
+            self._process.wait()
+
+
+@pytest.fixture(scope="module")
+def sphinx_build(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SphinxBuild]:
+    build = SphinxBuild(tmp_path_factory.mktemp("sphinx"))
+    yield build
+    build.stop()
+
+
+def _hpg_docs():
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        import hpg_docs
+    finally:
+        sys.path.remove(str(DOCS / "_ext"))
+    return hpg_docs
+
+
+def test_env_table_holds_the_registered_ids() -> None:
+    """The committed spaces of the environment page: one entry per registered id, in the writer's format."""
+    hpg_docs = _hpg_docs()
+    spaces = hpg_docs.read_env_table()
+    assert not hpg_docs.env_table_mismatch(spaces, hpg_docs.registered_ids())
+    assert hpg_docs.ENV_TABLE.read_text() == hpg_docs.env_table_text(spaces), f"run {hpg_docs.WRITE_COMMAND}"
+    assert all(set(entry) == {"observation", "action"} for entry in spaces.values())
+
+
+@pytest.mark.slow
+def test_env_table_matches_the_built_envs() -> None:
+    """Every registered env built: its spaces are the committed ones."""
+    result = subprocess.run(
+        [sys.executable, str(DOCS / "_ext" / "hpg_docs.py"), "--check-env-table"],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
+
+
+def test_every_python_example_runs(tmp_path: Path, sphinx_build: SphinxBuild) -> None:
+    """(``sphinx_build``: the site builds in its own process meanwhile; ``test_sphinx_builds_without_warnings`` reads
+    its result.)"""
     import json
 
     blocks = []
@@ -194,11 +269,10 @@ def test_every_python_example_runs(tmp_path: Path) -> None:
     assert len(blocks) >= 10, f"only {len(blocks)} Python examples found"
     (tmp_path / "blocks.json").write_text(json.dumps(blocks))
     (tmp_path / "runner.py").write_text(RUNNER)
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
     result = subprocess.run(
         [sys.executable, "runner.py", "blocks.json", "failures.json"],
         cwd=tmp_path,
-        env=env,
+        env=_env(),
         capture_output=True,
         text=True,
         timeout=600,
@@ -208,16 +282,14 @@ def test_every_python_example_runs(tmp_path: Path) -> None:
     assert not failures, "\n\n".join(failures)
 
 
-def test_sphinx_builds_without_warnings(tmp_path: Path) -> None:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
-    command = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", "-d"]
-    command += [str(tmp_path / "doctrees"), str(DOCS), str(tmp_path / "html")]
-    result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    warnings = "\n".join(line for line in result.stderr.splitlines() if "WARNING" in line or "ERROR" in line)
-    assert result.returncode == 0, warnings or result.stderr[-4000:]
-    assert (tmp_path / "html" / "environments.html").exists()
-    html = (tmp_path / "html" / "environments.html").read_text()
+def test_sphinx_builds_without_warnings(sphinx_build: SphinxBuild) -> None:
+    returncode, stderr = sphinx_build.wait()
+    warnings = "\n".join(line for line in stderr.splitlines() if "WARNING" in line or "ERROR" in line)
+    assert returncode == 0, warnings or stderr[-4000:]
+    html_dir = sphinx_build.html
+    assert (html_dir / "environments.html").exists()
+    html = (html_dir / "environments.html").read_text()
     assert "DMC-cartpole-swingup-pixels-v0" in html and "MountainCar3D-v0" in html
-    options = (tmp_path / "html" / "modules" / "hpg_sac.html").read_text()
+    options = (html_dir / "modules" / "hpg_sac.html").read_text()
     for option in ("lifting_coef", "abstract_side", "lax_loss_coef", "abstract_action_dim", "learning_rate"):
         assert option in options, f"the HomomorphicSAC page lacks its option {option}"

@@ -6,7 +6,9 @@ from it:
   arguments, those it passes on to its base classes, the options of the abstract side and the policy's
   ``policy_kwargs``), with the default and the description from the docstring that documents it;
 - ``.. hpg-env-table::`` -- every environment id that ``import hpg_envs`` registers with gymnasium, with its
-  observation and action spaces, read from the gymnasium registry at build time (cached in the doctree folder);
+  observation and action spaces, from ``docs/_ext/env_table.json`` (building every env takes seconds to minutes, so
+  ``python docs/_ext/hpg_docs.py --write-env-table`` writes the spaces once; the build warns, an error under ``-W``,
+  where the file's ids are not the registry's);
 - ``.. hpg-cli-commands::`` -- the verbs of ``sb3-hpg`` (``sb3_hpg.cli.COMMANDS``);
 - ``.. hpg-zoo-algos::`` -- the algorithms ``sb3-hpg`` adds to rl-zoo3 (``sb3_hpg.zoo.algos.HPG_ALGOS``).
 """
@@ -14,7 +16,6 @@ from it:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib
 import inspect
 import json
@@ -25,7 +26,10 @@ from typing import Any
 from docutils import nodes
 from docutils.statemachine import StringList
 from sphinx.application import Sphinx
+from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
+
+logger = logging.getLogger(__name__)
 
 SKIPPED_ARGUMENTS = {"self", "policy", "env", "_init_setup_model", "observation_space", "action_space", "lr_schedule"}
 _PARAM = re.compile(r"^:param (\w+):\s*(.*)$")
@@ -191,33 +195,32 @@ def _space(space: Any) -> str:
     return str(space)
 
 
-def registry_spaces(cache_dir: Path) -> dict[str, dict[str, str]]:
-    """id -> {"observation", "action", "entry_point"} of every gymnasium id whose entry point is in hpg_envs.
+#: the committed spaces of the registered ids (``python docs/_ext/hpg_docs.py --write-env-table`` writes it)
+ENV_TABLE = Path(__file__).resolve().with_name("env_table.json")
+WRITE_COMMAND = "python docs/_ext/hpg_docs.py --write-env-table"
+
+
+def registered_ids() -> list[str]:
+    """Every gymnasium id whose entry point is in hpg_envs (``import hpg_envs`` only: no env is built)."""
+    import gymnasium
+
+    import hpg_envs  # noqa: F401
+
+    return sorted(i for i, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("hpg_envs."))
+
+
+def registry_spaces() -> dict[str, dict[str, str]]:
+    """id -> {"observation", "action"} of every id of :func:`registered_ids`, read from the built envs.
 
     DMC state, Rotate Suite and 3D Mountain Car envs are built (no rendering happens at construction); the DMC pixel
     variants share one observation space, read from ``DMC-cartpole-swingup-pixels-v0``, and take their state twin's
-    action space. The result is cached under ``cache_dir``, keyed by the ids and the versions of the packages.
+    action space. Slow (every env is built): the docs read :data:`ENV_TABLE`, which this writes.
     """
     import gymnasium
 
     import hpg_envs
 
-    ids = sorted(i for i, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("hpg_envs."))
-    versions = []
-    for package in ("dm_control", "mujoco", "gymnasium"):
-        try:
-            versions.append(importlib.import_module(package).__version__)
-        except (ImportError, AttributeError):
-            versions.append("?")
-    sources = sorted(Path(hpg_envs.__file__).parent.glob("*.py"))
-    digest = hashlib.sha256(json.dumps([ids, versions]).encode())
-    for source in sources:
-        digest.update(source.read_bytes())
-    cache = cache_dir / "hpg_env_spaces.json"
-    if cache.exists():
-        stored = json.loads(cache.read_text())
-        if stored.get("key") == digest.hexdigest():
-            return stored["spaces"]
+    ids = registered_ids()
     result: dict[str, dict[str, str]] = {}
     pixel_space = None
     for env_id in ids:
@@ -238,9 +241,28 @@ def registry_spaces(cache_dir: Path) -> dict[str, dict[str, str]]:
                 env.close()
             twin = hpg_envs.dmc_env_id(kwargs["domain"], kwargs["task"])
             result[env_id] = {"observation": pixel_space, "action": result[twin]["action"]}
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps({"key": digest.hexdigest(), "spaces": result}))
-    return result
+    return dict(sorted(result.items()))
+
+
+def env_table_text(spaces: dict[str, dict[str, str]]) -> str:
+    """The file's text: one id a line, sorted."""
+    rows = [f" {json.dumps(env_id)}: {json.dumps(spaces[env_id], sort_keys=True)}" for env_id in sorted(spaces)]
+    return "{\n" + ",\n".join(rows) + "\n}\n"
+
+
+def read_env_table(path: Path = ENV_TABLE) -> dict[str, dict[str, str]]:
+    return json.loads(path.read_text())
+
+
+def env_table_mismatch(spaces: dict[str, dict[str, str]], ids: list[str]) -> str:
+    """'' where the table holds exactly ``ids``, else what differs."""
+    missing, extra = sorted(set(ids) - set(spaces)), sorted(set(spaces) - set(ids))
+    if not missing and not extra:
+        return ""
+    return (
+        f"{ENV_TABLE.name} does not hold the registered ids (registered, not in the file: {missing}; in the file, not "
+        f"registered: {extra}): run {WRITE_COMMAND}"
+    )
 
 
 class EnvTableDirective(SphinxDirective):
@@ -249,7 +271,12 @@ class EnvTableDirective(SphinxDirective):
     def run(self) -> list[nodes.Node]:
         import gymnasium
 
-        spaces = registry_spaces(Path(self.env.app.doctreedir))
+        self.env.note_dependency(str(ENV_TABLE))
+        spaces = read_env_table()
+        mismatch = env_table_mismatch(spaces, registered_ids())
+        if mismatch:
+            logger.warning(mismatch, location=self.get_location())
+            return []
         dmc, others = [], []
         for env_id, entry in spaces.items():
             spec = gymnasium.registry[env_id]
@@ -320,3 +347,37 @@ def setup(app: Sphinx) -> dict[str, Any]:
     app.add_directive("hpg-cli-commands", CliCommandsDirective)
     app.add_directive("hpg-zoo-algos", ZooAlgosDirective)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``--write-env-table``: build every registered env and write :data:`ENV_TABLE`; ``--check-env-table``: the
+    same, but compare with the committed file (exit status 1 where they differ)."""
+    import argparse
+    import os
+    import sys
+
+    root = ENV_TABLE.parents[2]
+    sys.path[:0] = [str(root), str(root / "envs")]
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--write-env-table", action="store_true")
+    group.add_argument("--check-env-table", action="store_true")
+    args = parser.parse_args(argv)
+    text = env_table_text(registry_spaces())
+    if args.write_env_table:
+        ENV_TABLE.write_text(text)
+        print(f"wrote {ENV_TABLE} ({len(json.loads(text))} ids)")
+        return 0
+    if ENV_TABLE.exists() and ENV_TABLE.read_text() == text:
+        print(f"{ENV_TABLE.name} is up to date ({len(json.loads(text))} ids)")
+        return 0
+    committed = read_env_table() if ENV_TABLE.exists() else {}
+    built = json.loads(text)
+    differing = sorted(i for i in set(built) | set(committed) if built.get(i) != committed.get(i))
+    print(f"{ENV_TABLE.name} differs from the built envs at {differing}: run {WRITE_COMMAND}")
+    return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
