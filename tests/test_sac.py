@@ -256,7 +256,7 @@ def test_cnn_policy_defaults_just_work() -> None:
 
 
 TABLE_ATTRIBUTES = ("learning_rate", "n_steps", "ent_coef", "ent_coef_learning_rate", "lifting_samples", "tau")
-TABLE_ATTRIBUTES += ("target_update_interval", "policy_delay")
+TABLE_ATTRIBUTES += ("target_update_interval", "policy_delay", "lift_to", "lifting_coef")
 
 
 def table_of(model: HomomorphicSAC) -> dict:
