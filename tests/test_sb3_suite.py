@@ -2,8 +2,9 @@
 SB3's own tests with our classes (slow, ~10 min on 2 cores): the SAC/TD3 cases of SB3's ``test_save_load.py``,
 ``test_cnn.py``, ``test_predict.py``, ``test_run.py``, ``test_deterministic.py`` and ``test_train_eval_mode.py``,
 from the source distribution of the installed SB3, with ``SAC`` / ``TD3`` rebound to ``HomomorphicSAC`` /
-``HomomorphicTD3`` (``tests/sb3_suite/``; the exceptions, strict xfails with their reasons, are listed in the
-README). Needs the sdist: downloaded once with pip, or ``SB3_SDIST=path``.
+``HomomorphicTD3`` (``tests/sb3_suite/``; the exceptions, strict xfails with their reasons, are listed in
+``docs/guide/sb3_compatibility.rst``, "SB3's own tests with these classes"). Needs the sdist: downloaded once
+with pip, or ``SB3_SDIST=path``.
 """
 
 import json

@@ -1,5 +1,5 @@
 """
-The promises of a suite run folder after a crash (README, "What you can rely on after a crash"), tested by
+The promises of a suite run folder after a crash (``docs/experiments.rst``, "Fault tolerance"), tested by
 killing a run's training process at the worst moments: during a checkpoint write (between the model and the
 replay buffer, between the two renames) and after the final model, before the completion marker. The training
 is ``python -m sb3_hpg.suite.run`` (what each Ray task of the suite runs), without Ray; the kills are SIGKILLs

@@ -7,7 +7,7 @@
 # latent (weight 1), one hidden layer of 256 each (policy_kwargs representation_net_arch); states: a StateEncoder
 # (MLP [256] -> 50, LayerNorm, tanh) is the policy's default encoder. DrQ random shift (+-4 px) on pixels
 # (built in; `-params augment_images:False` for the version without augmentation, as the paper's two versions).
-# Where the original paper / code differs (encoder tau, learning rates, update rates...): README,
+# Where the original paper / code differs (encoder tau, learning rates, update rates...): docs/differences.rst,
 # "Baselines: DBC, DeepMDP, SAC-AE".
 #
 # Entries: the env ids of hpg_td3.yml.
@@ -15,7 +15,7 @@
 # entry may override any key after the merge.
 #
 # Shared settings -- identical in hpg_td3.yml, hpg_sac.yml, td3.yml, sac.yml, drqv2.yml, dbc.yml, deepmdp.yml and
-# sac_ae.yml for every env id (tests/test_zoo_hyperparams.py checks it), the paper's table 3 (SPEC section 5):
+# sac_ae.yml for every env id (tests/test_zoo_hyperparams.py checks it), the paper's table 3:
 #   n_timesteps 500000 agent steps (= 1M frames at action repeat 2; 3D Mountain Car 100000: no paper value),
 #   learning_rate 1e-4 (Adam, every optimiser), buffer_size 1e6, learning_starts 2000 (= 4000 seed frames),
 #   batch_size 256, tau 0.01, gamma 0.99, one gradient step per env step, n-step return 3,

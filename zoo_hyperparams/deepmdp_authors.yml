@@ -5,7 +5,8 @@
 # replay 1e6, 2000 random steps, 3-step returns, temperature 0.01 (lr 0.1, Adam betas (0.5, 0.999), loss
 # alpha (-log pi - H)), critic loss sum_j mse, no target encoder, tanh-squashed log-SD in [-10, 2], orthogonal
 # init, [256, 256] everywhere, augmentation on pixels (their *_aug configs), and the algorithm's own rows
-# (README, 'Differences from the authors' code'). Not reproduced: their never-stepped model optimiser (SPEC 6).
+# (docs/differences.rst, "Baselines: DBC, DeepMDP, SAC-AE"). Not reproduced: their model optimiser, created but
+# never stepped (a defect of their code: P_hat and R_hat would keep their initial weights).
 DMC-cartpole-balance-pixels-v0:
   n_timesteps: 500000
   policy: CnnPolicy

@@ -12,7 +12,7 @@
 # hold the YAML anchors that the entries merge (`<<: *pixels`); an entry may override any key after the merge.
 #
 # Shared settings -- identical in hpg_td3.yml, hpg_sac.yml, td3.yml, sac.yml and drqv2.yml for every env id
-# (tests/test_zoo_hyperparams.py checks it), the paper's table 3 (SPEC section 5):
+# (tests/test_zoo_hyperparams.py checks it), the paper's table 3:
 #   n_timesteps 500000 agent steps (= 1M frames at action repeat 2; 3D Mountain Car 100000: no paper value),
 #   learning_rate 1e-4 (Adam, every optimiser), buffer_size 1e6, learning_starts 2000 (= 4000 seed frames),
 #   batch_size 256, tau 0.01, gamma 0.99, one gradient step per env step, n-step return 3,

@@ -1,4 +1,4 @@
-"""3D mountain car: the classic mountain car extended along y (SPEC §4), with its ground-truth homomorphism.
+"""3D mountain car: the classic mountain car extended along y, with its ground-truth homomorphism.
 
 The surface height ``0.45 sin(3x) + 0.55`` does not depend on ``y``, the reward does not depend on ``y``,
 ``vy`` or ``ay``, and ``y`` never feeds back into ``x``: translating ``y`` is a symmetry and
@@ -10,7 +10,7 @@ Decisions (documented in ``envs/README.md``):
 - goal: ``height(x) >= height(0.45)`` and ``vx >= 0``; the authors' extra ``vy >= 0`` condition breaks the
   y-symmetry and is off by default (``goal_requires_nonnegative_vy=True`` restores it);
 - reward: ``-0.1 · ax²`` per step plus ``100`` on the step that reaches the goal; ``ay`` is *not* penalised
-  (as in SPEC and the authors' code): a penalty on ``ay`` would keep y-translation a symmetry but make the
+  (as in the authors' code): a penalty on ``ay`` would keep y-translation a symmetry but make the
   reward depend on ``ay``, so ``ay`` would no longer collapse in the abstract MDP;
 - actions outside ``[-1, 1]`` are clipped (the reward uses the clipped ``ax``).
 """

@@ -1,6 +1,6 @@
 """Rotate Suite: rotate a 3D object on a ball joint to the identity orientation, from pixels.
 
-Reimplemented from the description in ``SPEC.md`` §4 (the authors' ``rotate_suite``), without its defects:
+Reimplemented from the description of the authors' ``rotate_suite``, without its defects:
 the reward compares images in float arithmetic (not uint8 subtraction), uses the frame that follows the
 action, and the episode's shape and colour come from the env's seeded ``np_random``.
 
@@ -62,7 +62,7 @@ _ROTATE_XML = string.Template(resources.files("hpg_envs").joinpath("assets/rotat
 
 
 def sample_object_size(object_name: str, rng: np.random.Generator) -> tuple[float, ...]:
-    """Draw a medium/hard-level geom size (SPEC §4 ranges).
+    """Draw a medium/hard-level geom size.
 
     box half-side ~ U(0.15, 0.30); cylinder/capsule radius ~ U(0.15, 0.25), half-length ~ U(0.25, 0.45);
     ellipsoid x1 = x2 ~ U(0.2, 0.3), x3 ~ U(0.4, 0.6).

@@ -434,7 +434,7 @@ class LatentModelSAC(RepresentationSAC):
 
     The latent model's optimiser is stepped with the critic's at every gradient step. (The authors' DBC and DeepMDP
     zero its gradients after the backward and never step it, ``dbc.py:201``, ``deepmdp.py:167``, so that P_hat and
-    R_hat keep their initial weights: a defect, SPEC section 6, deliberately not reproduced, not even by
+    R_hat keep their initial weights: a defect of their code, deliberately not reproduced, not even by
     ``defaults="authors"``: the bisimulation target and the reward loss would read an untrained model.)
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)

@@ -74,7 +74,8 @@ class DBC(LatentModelSAC):
 
     The actor reads phi's features detached (the actor loss never moves the encoder). Where this differs from the
     DBC paper / code (encoder tau and learning rates, one optimiser step with the critic, L1 norm instead of a
-    per-dimension smooth L1...), see README, "Baselines: DBC, DeepMDP, SAC-AE".
+    per-dimension smooth L1...): the documentation's "Differences from the paper and the authors' code" page,
+    section "Baselines: DBC, DeepMDP, SAC-AE" (``docs/differences.rst``).
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -89,8 +90,8 @@ class DBC(LatentModelSAC):
         reward loss's sample of P_hat (the authors' order of the random draws).
     :param defaults: the table of defaults of the arguments not given: ``"paper"`` (default: this signature's,
         the DHPG paper's shared settings) or ``"authors"`` (:data:`DEFAULT_TABLES`: the authors' released DBC agent,
-        ``cfgs/agent/dbc_aug.yaml``, update for update, its model optimiser stepping; README "Baselines as
-        released")
+        ``cfgs/agent/dbc_aug.yaml``, update for update, its model optimiser stepping; ``docs/differences.rst``,
+        "Baselines: DBC, DeepMDP, SAC-AE")
     :param kwargs: ``transition_coef`` and ``reward_coef`` (weights of the latent-model losses, DBC: 1 and 1),
         ``model_targets``, ``model_weight_decay`` (:class:`~sb3_hpg.baselines.LatentModelSAC`), the arguments of
         :class:`~sb3_hpg.baselines.RepresentationSAC` (``learning_rate``, ``n_steps``, ``augment_images``,

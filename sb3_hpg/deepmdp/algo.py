@@ -59,7 +59,7 @@ class DeepMDP(LatentModelSAC):
       here the whole frame stack, in the same step as the other losses.)
 
     The actor reads phi's features detached. Not implemented: the DeepMDP paper's Lipschitz (gradient penalty)
-    regularisation of P_hat and R_hat (see README, "Baselines: DBC, DeepMDP, SAC-AE").
+    regularisation of P_hat and R_hat (``docs/differences.rst``, "Baselines: DBC, DeepMDP, SAC-AE").
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)

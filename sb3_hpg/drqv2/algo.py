@@ -55,7 +55,8 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     ``update_every_steps``) with the actor and the target every update, noise clip 0.3, exploration
     linear(1.0, 0.1, 100000), 2000 uniform random steps (4000 seed frames at action repeat 2), replay 1e6, hidden
     ``[1024, 1024]`` and trunks of 50 (the policy's defaults). The zoo file ``zoo_hyperparams/drqv2.yml`` uses the
-    DHPG paper's shared table instead (as the paper ran its baselines); README lists the differences.
+    DHPG paper's shared table instead (as the paper ran its baselines); the file's header lists where it differs
+    from these defaults.
 
     :param policy: The policy model to use (``CnnPolicy`` for pixels, ``MlpPolicy`` for states)
     :param env: The environment to learn from (if registered in Gym, can be str)

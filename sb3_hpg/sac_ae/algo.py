@@ -34,8 +34,8 @@ class SACAE(RepresentationSAC):
     z = E(o_t) and the target the observation as SAC-AE preprocesses it: quantised to ``reconstruction_bits`` bits,
     scaled to [-0.5, 0.5) and dequantised with uniform noise of one bin. With augmentation on, o_t is the shifted
     image that the encoder read. The decoder's optimiser has weight decay ``decoder_weight_decay`` (the decoder
-    only). The actor reads the features detached. Differences from SAC-AE's code: README, "Baselines: DBC,
-    DeepMDP, SAC-AE".
+    only). The actor reads the features detached. Differences from SAC-AE's code: ``docs/differences.rst``,
+    "Baselines: DBC, DeepMDP, SAC-AE".
 
     :param policy: ``"CnnPolicy"`` (the encoder must be a ``DrQv2Encoder``: the decoder mirrors it)
     :param env: The environment to learn from (uint8 channel-first images; if registered in Gym, can be str)
@@ -53,7 +53,7 @@ class SACAE(RepresentationSAC):
     :param defaults: the table of defaults of the arguments not given: ``"paper"`` (default: this signature's) or
         ``"authors"`` (:data:`DEFAULT_TABLES`: the authors' released SAC-AE agent, ``cfgs/agent/sacae_aug.yaml``,
         update for update)
-    :param kwargs: the arguments of :class:`~sb3_hpg.common.representation.RepresentationSAC` (``learning_rate``,
+    :param kwargs: the arguments of :class:`~sb3_hpg.baselines.RepresentationSAC` (``learning_rate``,
         ``n_steps``, ``augment_images``, ``policy_delay``, ``ent_coef``, ...) and of SB3's ``SAC``
     """
 

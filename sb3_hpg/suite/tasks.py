@@ -8,8 +8,8 @@ import difflib
 
 from hpg_envs.registration import ROTATE_IDS
 
-#: The paper's 17 dm_control pixel tasks (SPEC section 4: the authors' 20 task configs less finger turn_hard and
-#: reacher hard), the envs with an entry in every ``zoo_hyperparams/*.yml`` file
+#: The paper's 17 dm_control pixel tasks (the authors' 19 dm_control task configs less finger turn_hard and reacher
+#: hard), the envs with an entry in every ``zoo_hyperparams/*.yml`` file
 PAPER_DMC_TASKS: tuple[tuple[str, str], ...] = (
     ("cartpole", "balance"),
     ("cartpole", "balance_sparse"),

@@ -13,10 +13,11 @@ from sb3_hpg.common.type_aliases import TrainLogs
 from sb3_hpg.drqv2.algo import DrQV2
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 
-#: HomomorphicTD3's two tables of defaults (``defaults=``): the keyword arguments not given come from one of them.
+#: HomomorphicTD3's three tables of defaults (``defaults=``): the keyword arguments not given come from one of them.
 #: ``"paper"``: the paper's table 3 and the authors' deterministic agent (DrQ-v2's settings), tuned for pixels at
 #: 1M frames. ``"states"``: SB3 TD3's settings, chosen by measurement on state tasks (``benchmarks/RESULTS.md``,
-#: "Issue 22"); its constant exploration SD 0.1 is SB3's docs' N(0, 0.1) (and DrQ-v2's final SD).
+#: "HomomorphicTD3's state table, chosen on three tasks and checked on two others"); its constant exploration SD 0.1
+#: is SB3's docs' N(0, 0.1) (and DrQ-v2's final SD).
 #: ``target_policy_noise=None`` (paper) means the current exploration SD.
 #: ``"authors"``: the authors' released deterministic agent (``agents/hpg.py`` with ``cfgs/agent/hpg.yaml`` and
 #: ``cfgs/config.yaml``, the default ``use_aug: false``; ``augment_images=True`` gives ``hpg_aug.yaml``), update for
@@ -92,8 +93,10 @@ ABSTRACT_TARGET_NOISES = ("action", "abstract")
 
 class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     """
-    Deterministic Deep Homomorphic Policy Gradient (DHPG), Rezaei-Shoshtari et al., NeurIPS 2022 / JMLR 2024
-    ("Policy Gradient Methods in the Presence of Symmetries and State Abstractions").
+    Deterministic Deep Homomorphic Policy Gradient (DHPG): Panangaden, Rezaei-Shoshtari, Zhao, Meger and Precup,
+    "Policy Gradient Methods in the Presence of Symmetries and State Abstractions" (JMLR 25, 2024), which extends
+    Rezaei-Shoshtari, Zhao, Panangaden, Meger and Precup, "Continuous MDP Homomorphisms and Homomorphic Policy
+    Gradient" (NeurIPS 2022).
 
     DrQ-v2 (TD3-style twin critic) learns, jointly with the policy, an MDP homomorphism h = (f, g) by the lax bisimulation and
     homomorphism losses (1-step transitions), trains an abstract critic Q_bar on the abstract MDP
@@ -110,10 +113,10 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     critic loss, one backward, one step of the critic (and encoder), homomorphism and abstract-critic
     optimisers; every ``policy_delay`` gradient steps the actor on detached features; every
     ``target_update_interval`` gradient steps Polyak averaging of all targets (encoder included). The target
-    action a' = pi(s') + clipped noise comes from the online actor (DrQ-v2), shared by the actual and the abstract
-    target (a_bar' = g(s', a')).
+    action a' = pi(s') + clipped noise comes from the online actor (DrQ-v2; ``target_actor=True``: from the Polyak
+    target actor), shared by the actual and the abstract target (a_bar' = g(s', a')).
 
-    Defaults: two tables (``defaults``, :data:`DEFAULT_TABLES`) fill the keyword arguments not given
+    Defaults: tables (``defaults``, :data:`DEFAULT_TABLES`) fill the keyword arguments not given
     (``learning_rate``, ``n_steps``, ``tau``, ``target_policy_noise``, ``target_noise_clip``,
     ``exploration_noise_initial``, ``exploration_noise_final``); an argument given always wins. ``"paper"`` (image
     observations, by default) is the paper's table 3 and the authors' agent: ``learning_rate=1e-4``, ``n_steps=3``,
@@ -121,9 +124,10 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     (the authors' configs, as DrQ-v2; the paper's table says 1e6). ``"states"`` (vector observations, by default)
     is SB3 TD3's settings: ``learning_rate=1e-3``, 1-step targets, tau 0.005, target noise N(0, 0.2) clipped at 0.5,
     a constant exploration SD 0.1: the paper's table measured behind them on state tasks (``benchmarks/RESULTS.md``,
-    "Issue 22"). Both, where they differ from DrQV2's: one gradient step per env step (``train_freq=1``), the actor
-    and the targets every 2 (``policy_delay=2``, ``target_update_interval=2``), hidden layers of 256, a Polyak
-    target encoder (``target_encoder=True``). Walker tasks use ``n_steps=1`` and ``batch_size=512`` in the paper.
+    "HomomorphicTD3's state table, chosen on three tasks and checked on two others"). Both, where they differ from
+    DrQV2's: one gradient step per env step (``train_freq=1``), the actor and the targets every 2
+    (``policy_delay=2``, ``target_update_interval=2``), hidden layers of 256, a Polyak target encoder
+    (``target_encoder=True``). Walker tasks use ``n_steps=1`` and ``batch_size=512`` in the paper.
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -134,8 +138,13 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         without gradient, DrQ-v2)
     :param hpg_update: how DPG and HPG update the actor (paper appendix F.3): ``"sum"`` (one step on the summed
         loss, default), ``"independent"`` (a DPG step, then an HPG step), ``"hpg_only"`` (HPG only)
-    :param defaults: the table of the keyword arguments not given: ``"paper"``, ``"states"`` or ``"auto"``
-        (``"paper"`` for image observations, ``"states"`` otherwise; see above)
+    :param abstract_target_noise: where the clipped noise of the abstract target action goes: ``"action"``
+        (default): a_bar' = g(s', a') of the noisy a' that the critic's target reads (one target action for both
+        critics); ``"abstract"`` (the authors', ``agents/hpg.py`` :284-286): a_bar' = clamp(g(s', mu'(s')) +
+        clip(sigma eps, ±c), -1, 1), a fresh draw in a_bar-space, mu' the actor of the target action
+    :param defaults: the table of the keyword arguments not given: ``"paper"``, ``"states"``, ``"authors"`` (the
+        authors' released agent, above) or ``"auto"`` (``"paper"`` for image observations, ``"states"`` otherwise;
+        see above)
     :param kwargs: the options of the abstract side (:class:`~sb3_hpg.common.off_policy.AbstractSideOptions`:
         ``abstract_side``, ``lax_loss_coef``, ``transition_loss_coef``, ``reward_loss_coef``,
         ``lax_transition_weight``, ``single_critic``, ``detach_abstract_critic_inputs``, ``action_spread_coef``,
