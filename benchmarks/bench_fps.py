@@ -23,15 +23,15 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.env_util import make_vec_env
 
 import hpg_envs  # noqa: F401
-from sb3_hpg import DrQv2Encoder, HomomorphicTD3
+from sb3_hpg import DrQV2, DrQv2Encoder, HomomorphicTD3
 from sb3_hpg.common.system import tune_malloc_for_training
 
 ENV_ID = "DMC-cartpole-swingup-pixels-v0"
 ACTION_REPEAT = 2
 
 
-def make_env(render: str):
-    return make_vec_env(ENV_ID, n_envs=1, seed=0, env_kwargs=dict(render_quality=render, action_repeat=ACTION_REPEAT))
+def make_env(render: str, env_id: str = ENV_ID):
+    return make_vec_env(env_id, n_envs=1, seed=0, env_kwargs=dict(render_quality=render, action_repeat=ACTION_REPEAT))
 
 
 def build(name: str, env, args: argparse.Namespace):
@@ -48,20 +48,14 @@ def build(name: str, env, args: argparse.Namespace):
         return TD3(
             "CnnPolicy", env, policy_kwargs=dict(features_extractor_class=DrQv2Encoder), policy_delay=2, **common
         )
-    return HomomorphicTD3("CnnPolicy", env, mixed_precision="bf16" if name.endswith("bf16") else None, **common)
-
-
-def env_frames_per_second(render: str, steps: int) -> float:
-    env = make_env(render)
-    env.reset()
-    start = time.perf_counter()
-    for _ in range(steps):
-        env.step(np.array([env.action_space.sample()]))
-    return steps * ACTION_REPEAT / (time.perf_counter() - start)
+    precision = "bf16" if name.endswith("bf16") else None
+    if name.startswith("DrQV2"):  # DrQ-v2's own schedule: one update every 2 agent steps
+        return DrQV2("CnnPolicy", env, mixed_precision=precision, **common)
+    return HomomorphicTD3("CnnPolicy", env, mixed_precision=precision, defaults=args.defaults, **common)
 
 
 def run_frames_per_second(name: str, render: str, args: argparse.Namespace) -> dict[str, float]:
-    env = make_env(render)
+    env = make_env(render, args.env)
     model = build(name, env, args)
     model.learn(args.learning_starts + 2)  # fill the buffer, plus the first (warm-up) updates
     start = time.perf_counter()
@@ -71,7 +65,9 @@ def run_frames_per_second(name: str, render: str, args: argparse.Namespace) -> d
     model.train(gradient_steps=args.steps, batch_size=args.batch_size)
     update_seconds = (time.perf_counter() - update_start) / args.steps
     fps = args.steps * ACTION_REPEAT / seconds
+    budget = args.budget_hours * 3600 * fps
     return dict(
+        frames_in_budget=budget,
         frames_per_second=fps,
         seconds_per_agent_step=seconds / args.steps,
         seconds_per_update=update_seconds,
@@ -93,12 +89,23 @@ def main() -> None:
         help="tune glibc's allocator as `sb3-hpg train` does (sb3_hpg.common.system.tune_malloc_for_training)",
     )
     parser.add_argument("--out", default=None, help="result file name (default fps_<device>.json)")
+    parser.add_argument("--env", default=ENV_ID)
+    parser.add_argument("--defaults", default="auto", help="HomomorphicTD3's table (auto, paper, states, authors)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--budget-hours", type=float, default=2.5, help="frames that fit in this many hours")
     args = parser.parse_args()
     if args.tuned_malloc and not tune_malloc_for_training():
         parser.error("--tuned-malloc: the allocator could not be tuned (not glibc, or SB3_HPG_MALLOC_TUNING=0)")
-    results: dict = dict(machine=machine(), args=vars(args), env=ENV_ID, action_repeat=ACTION_REPEAT)
+    if args.threads is not None:
+        th.set_num_threads(args.threads)
+    results: dict = dict(machine=machine(), args=vars(args), env=args.env, action_repeat=ACTION_REPEAT)
     for render in args.render:
-        env_fps = env_frames_per_second(render, 200)
+        env = make_env(render, args.env)
+        env.reset()
+        start = time.perf_counter()
+        for _ in range(200):
+            env.step(np.array([env.action_space.sample()]))
+        env_fps = 200 * ACTION_REPEAT / (time.perf_counter() - start)
         results[render] = {"env only (random actions)": dict(frames_per_second=env_fps)}
         print(f"\n{render} rendering: env alone {env_fps:.0f} frames/s")
         for name in args.algos:
@@ -106,7 +113,8 @@ def main() -> None:
             results[render][name] = row
             print(
                 f"  {name:>20}: {row['frames_per_second']:7.2f} frames/s end to end "
-                f"({row['seconds_per_update']:.3f} s / update; 1M frames: {row['hours_per_million_frames']:.0f} h)"
+                f"({row['seconds_per_update']:.3f} s / update; 1M frames: {row['hours_per_million_frames']:.0f} h; "
+                f"{args.budget_hours} h: {row['frames_in_budget']:.0f} frames)"
             )
     path = write_json(args.out or f"fps_{th.device(args.device).type}.json", results)
     print(f"\nwritten {path}")

@@ -253,6 +253,9 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     def _reads_one_step_next_features(self) -> bool:
         return False  # DrQ-v2's losses read o_t and o_{t+n} only
 
+    def _draws_unread_one_step_shift(self) -> bool:
+        return False  # DrQ-v2 draws the shifts of o_t and o_{t+n} only
+
     def _delayed_update_due(self, interval: int) -> bool:
         """Whether this gradient step updates the actor / the targets, every ``interval`` steps: at steps interval,
         2 interval, ... (SB3) or, with ``delayed_updates_at_first_step``, at steps 1, 1 + interval, ... (the authors)."""
