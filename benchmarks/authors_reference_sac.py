@@ -48,8 +48,9 @@ AUG_REASON = (
     "their RandomShiftsAug resamples with grid_sample, whose bilinear weights are one-hot only up to fp32 rounding: "
     "the augmented images differ from our integer shift by up to 0.003 of 255 (1.2e-5 relative), so the encoder's "
     "gradient differs at that level, and Adam's first step (lr g / (|g| + eps), a near-sign step) moves the elements "
-    "of small gradient by a rounding-dependent fraction of lr: encoder elementwise atol 0.25 lr (2.5e-5), weight "
-    "change within 10%; every other parameter and every loss at the tight tolerance"
+    "of small gradient by a rounding-dependent fraction of lr, up to a full sign flip (2 lr) at that first step: "
+    "encoder elementwise atol 2.5 lr (2.5e-4) at its first step and 0.25 lr (2.5e-5) after, weight change within "
+    "10%; every other parameter and every loss at the tight tolerance"
 )
 
 
@@ -323,7 +324,7 @@ def hpg_sac_case(
             reference="agents/stochastic_hpg.py StochasticHPGAgent (hpg_update_type double)",
             **(dict(loose_reason=AUG_REASON) if use_aug else {}),
         ),
-        loose=dict(encoder=dict(atol=2.5e-5, first_step_atol=2.5e-5, update_rtol=0.1)) if use_aug else None,
+        loose=dict(encoder=dict(atol=2.5e-5, first_step_atol=2.5e-4, update_rtol=0.1)) if use_aug else None,
     )
 
 
