@@ -36,7 +36,10 @@ def test_readme_has_the_defaults_table() -> None:
 def test_default_matches_readme(algo: str, name: str, value: object) -> None:
     cls = {"HomomorphicTD3": HomomorphicTD3, "HomomorphicSAC": HomomorphicSAC}[algo]
     parameters = inspect.signature(cls.__init__).parameters
-    if name in parameters:
+    if name in parameters and parameters[name].default is None and name in cls.default_tables["states"]:
+        # a table-driven argument: every table that a user meets on states or pixels by default has the value
+        assert cls.default_tables["states"][name] == value == cls.default_tables["paper"][name]
+    elif name in parameters:
         assert parameters[name].default == value
     else:  # an option of the abstract side (both algorithms take it through **kwargs)
         assert AbstractSideOptions.__dataclass_fields__[name].default == value

@@ -1,5 +1,6 @@
 """The SAC family's ``defaults="authors"``: DrQ (the authors' agents/sac.py) and HomomorphicSAC (agents/stochastic_hpg.py)."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -17,14 +18,38 @@ from sb3_hpg.sac.algo import DEFAULT_TABLES as HSAC_TABLES
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-#: fingerprints of the authors' updates (benchmarks/update_fingerprint.py, one torch thread); the reference check
-#: (benchmarks/check_authors_reference.py) needs the authors' checkout, which CI cannot fetch: a change of these
-#: updates must be a decision, re-checked against the reference and re-pinned here
-PINNED = {
-    "drq_authors_mlp": "5da73ed169705029",
-    "hsac_authors_mlp": "b76feee6791779ae",
-    "hsac_authors_cnn_aug": "7f09ba523de0e0ab",
-}
+#: pins of the authors' updates (benchmarks/update_fingerprint.py's cases, 200 env steps, one torch thread): rounded
+#: statistics of every parameter group (``tests/data/sac_authors_fingerprints.json``: robust to the CPU's float
+#: rounding, sensitive to any algorithmic change). The reference check (benchmarks/check_authors_reference.py) needs
+#: the authors' checkout, which CI cannot fetch: a change of these updates must be a decision, re-checked against the
+#: reference and re-pinned (``python tests/test_sac_authors.py --record``)
+PIN_FILE = Path(__file__).resolve().parent / "data" / "sac_authors_fingerprints.json"
+PINNED = ("drq_authors_mlp", "hsac_authors_mlp", "hsac_authors_cnn_aug")
+
+
+def pin_statistics(model) -> dict[str, list[float]]:
+    """Per parameter group: the sum and the sum of absolute values of its weights, 4 significant digits."""
+    groups: dict[str, list[th.Tensor]] = {}
+    for name, value in model.policy.state_dict().items():
+        groups.setdefault(".".join(name.split(".")[:2]), []).append(value.detach().double().flatten())
+    groups["log_ent_coef"] = [model.log_ent_coef.detach().double().flatten()]
+    return {
+        name: [float(f"{float(th.cat(v).sum()):.4g}"), float(f"{float(th.cat(v).abs().sum()):.4g}")]
+        for name, v in sorted(groups.items())
+    }
+
+
+def pinned_run(case: str) -> dict[str, list[float]]:
+    import update_fingerprint
+
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        model = update_fingerprint.CASES[case]()
+        model.learn(200)
+        return pin_statistics(model)
+    finally:
+        th.set_num_threads(threads)
 
 
 def small_drq(**kwargs):
@@ -130,7 +155,10 @@ def test_homomorphic_sac_authors_table(tmp_path) -> None:
     ):
         assert getattr(model, name) == table[name], name
     assert model.policy.actor_target is not None and model.policy.homomorphism.transition_model.sigma_form == "sigmoid"
-    assert type(model.policy.abstract_actor).__name__ == "DrQActor" and model.policy.abstract_actor.log_std_squash == "tanh"
+    assert (
+        type(model.policy.abstract_actor).__name__ == "DrQActor"
+        and model.policy.abstract_actor.log_std_squash == "tanh"
+    )
     model.learn(120)
     assert {"lifting_loss", "abstract_critic_loss", "abstract_actor_loss"} <= set(model.last_train_logs)
     model.save(tmp_path / "hsac")
@@ -159,15 +187,16 @@ def test_authors_ablation_is_drq_authors_with_the_target_actor_bit_for_bit(pixel
     assert th.equal(ablation.log_ent_coef, drq.log_ent_coef)
 
 
-@pytest.mark.parametrize("case", list(PINNED))
+@pytest.mark.parametrize("case", PINNED)
 def test_authors_update_fingerprints(case: str) -> None:
-    import update_fingerprint
+    pinned = json.loads(PIN_FILE.read_text())[case]
+    ours = pinned_run(case)
+    assert sorted(ours) == sorted(pinned)
+    for name in pinned:
+        np.testing.assert_allclose(ours[name], pinned[name], rtol=1e-3, atol=1e-3, err_msg=name)
 
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    try:
-        model = update_fingerprint.CASES[case]()
-        model.learn(200)
-        assert update_fingerprint.digest(model) == PINNED[case]
-    finally:
-        th.set_num_threads(threads)
+
+if __name__ == "__main__" and "--record" in sys.argv:
+    PIN_FILE.parent.mkdir(exist_ok=True)
+    PIN_FILE.write_text(json.dumps({case: pinned_run(case) for case in PINNED}, indent=1))
+    print(f"wrote {PIN_FILE}")
