@@ -62,7 +62,9 @@ def import_authors(path: Path, modules: list[str]) -> dict[str, types.ModuleType
     (the loaded modules stay in ``sys.modules`` under their names: ``agents``, ``models``, ``utils``).
     """
     if not (path / "agents" / "stochastic_hpg.py").is_file():
-        raise SystemExit(f"{path}/agents/stochastic_hpg.py not found: --hpg-path must be a checkout of the authors' code")
+        raise SystemExit(
+            f"{path}/agents/stochastic_hpg.py not found: --hpg-path must be a checkout of the authors' code"
+        )
     stubs: dict[str, types.ModuleType] = {}
     for name in ("hydra", "omegaconf"):
         if importlib.util.find_spec(name) is None:
@@ -73,7 +75,9 @@ def import_authors(path: Path, modules: list[str]) -> dict[str, types.ModuleType
     for name in ("agents", "models", "utils"):  # names of the checkout's packages: nothing else may hold them
         module = sys.modules.get(name)
         if module is not None and not str(getattr(module, "__file__", "") or "").startswith(str(path)):
-            raise SystemExit(f"a module named {name!r} is already imported from elsewhere ({module}): run in a fresh process")
+            raise SystemExit(
+                f"a module named {name!r} is already imported from elsewhere ({module}): run in a fresh process"
+            )
     saved = {name: sys.modules.get(name) for name in stubs}
     sys.modules.update(stubs)
     sys.path.insert(0, str(path))
@@ -184,9 +188,7 @@ def copy_to_reference(pairs: list[Pair]) -> None:
             pair.theirs.copy_(pair.our_value().to(pair.theirs.dtype))
 
 
-def sync_optimisers(
-    pairs: list[Pair], ours: list[th.optim.Optimizer], theirs: list[th.optim.Optimizer]
-) -> set[str]:
+def sync_optimisers(pairs: list[Pair], ours: list[th.optim.Optimizer], theirs: list[th.optim.Optimizer]) -> set[str]:
     """
     Each reference parameter's Adam state (moments and step) becomes ours (concatenated as the values); returns the
     names of the optimised pairs without any state yet (their next step is their first).
@@ -329,7 +331,9 @@ def samples(batch: dict[str, th.Tensor]) -> Any:
 
 def reference_batch(batch: dict[str, th.Tensor]) -> Iterator[tuple[th.Tensor, ...]]:
     """The reference's replay iterator of one batch: (obs, action, reward, discount, next_obs, next_discount)."""
-    return iter([(batch["obs"], batch["action"], batch["reward"], batch["discount"], batch["next_obs"], batch["discount"])])
+    return iter(
+        [(batch["obs"], batch["action"], batch["reward"], batch["discount"], batch["next_obs"], batch["discount"])]
+    )
 
 
 # ------------------------------------------------------------------------------------------------ the run
@@ -397,7 +401,9 @@ def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
         worst_update_rel=max(step["parameters"]["worst_update_rel"] for step in steps),
         worst_loss_rel=max((r["rel"] for step in steps for r in step["losses"].values()), default=0.0),
         steps=steps,
-        seconds_per_update_in_check=dict(ours=float(np.median(seconds["ours"])), reference=float(np.median(seconds["reference"]))),
+        seconds_per_update_in_check=dict(
+            ours=float(np.median(seconds["ours"])), reference=float(np.median(seconds["reference"]))
+        ),
     )
 
 

@@ -421,11 +421,11 @@ def check_config(module: types.ModuleType, algo: str, config: dict[str, Any], up
         step = reference_step(model, k)
         losses: dict[str, dict[str, float]] = {}
         runs: list[tuple[str, Callable[[], dict[str, float]]]] = [
-            ("ours", lambda: our_update(model, batch)),
-            ("synced", lambda: reference_update(synced, batch, step)),
-            ("free", lambda: reference_update(free, batch, step)),
+            ("ours", lambda batch=batch: our_update(model, batch)),
+            ("synced", lambda batch=batch, step=step: reference_update(synced, batch, step)),
+            ("free", lambda batch=batch, step=step: reference_update(free, batch, step)),
         ]
-        for name, update in runs:  # noqa: B023 (called at once, in this iteration)
+        for name, update in runs:
             th.manual_seed(1000 + k)
             start = time.perf_counter()
             losses[name] = update()

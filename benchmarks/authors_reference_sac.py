@@ -71,9 +71,7 @@ class SpacesEnv(gym.Env):
 
 def spaces_env(pixels: bool, obs_dim: int, action_dim: int) -> SpacesEnv:
     space = (
-        gym.spaces.Box(0, 255, PIXELS, np.uint8)
-        if pixels
-        else gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        gym.spaces.Box(0, 255, PIXELS, np.uint8) if pixels else gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
     )
     return SpacesEnv(space, action_dim)
 
@@ -184,7 +182,8 @@ def drq_case(args: argparse.Namespace, pixels: bool, action_dim: int, mixed_prec
             pixels=pixels,
             action_dim=action_dim,
             batch_size=args.pixel_batch_size if pixels else args.batch_size,
-            reference="agents/sac.py SACAgent" + (" on their PixelEncoder (stochastic_hpg.py's pixel path)" if pixels else ""),
+            reference="agents/sac.py SACAgent"
+            + (" on their PixelEncoder (stochastic_hpg.py's pixel path)" if pixels else ""),
         ),
     )
 

@@ -48,7 +48,27 @@ def algo_module(algo: str) -> Any | None:
         if error.name == MODULES[algo]:
             return None
         raise
-    return module if algo in getattr(module, "ALGOS", {}) else None
+    if algo in getattr(module, "ALGOS", {}) or callable(getattr(module, "run", None)):
+        return module
+    return None
+
+
+def run_standalone(module: Any, algo: str, args: argparse.Namespace) -> dict[str, Any]:
+    """
+    An algorithm whose module runs its own comparison (``run(args)``, the form of ``authors_reference_hpg_td3.py``
+    and ``authors_reference_{dbc,deepmdp,sac_ae}.py``: the same method, its own result layout): called with this
+    script's settings; its result is kept whole under ``standalone``.
+    """
+    settings = argparse.Namespace(
+        hpg_path=str(args.hpg_path),
+        updates=args.updates,
+        pixel_batch_size=args.pixel_batch_size,
+        time_batch_size=args.pixel_batch_size,
+        time_repeats=args.speed_repeats if args.speed else 0,
+    )
+    runner = module.run_algo if hasattr(module, "run_algo") else None
+    result = runner(algo, settings) if runner is not None and algo not in ("hpg_td3",) else module.run(settings)
+    return dict(algo=algo, module=module.__name__, ok=bool(result.get("ok")), result=result)
 
 
 def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -67,17 +87,21 @@ def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, An
                     try:
                         check_mixed_precision(mp, th.device("cpu"))
                     except (ValueError, RuntimeError) as error:
-                        rows.append(dict(algo=algo, pixels=pixels, action_dim=action_dim, precision=precision, skipped=str(error)))
+                        rows.append(
+                            dict(
+                                algo=algo, pixels=pixels, action_dim=action_dim, precision=precision, skipped=str(error)
+                            )
+                        )
                         continue
                 case = builder(args, pixels, action_dim, mp)
                 batch = next(iter(case.batches()))
                 counter = {"ours": 0, "reference": 0}
 
-                def ours() -> None:
+                def ours(case: Any = case, batch: Any = batch, counter: dict = counter) -> None:
                     counter["ours"] += 1
                     case.ours_update(batch, counter["ours"])
 
-                def reference() -> None:
+                def reference(case: Any = case, batch: Any = batch, counter: dict = counter, mp: Any = mp) -> None:
                     counter["reference"] += 1
                     if mp is None:
                         case.reference_update(batch, counter["reference"])
@@ -98,7 +122,9 @@ def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, An
 
 
 def print_table(results: list[dict[str, Any]], speeds: list[dict[str, Any]]) -> None:
-    print("\n| case | updates | result | worst elementwise / tol | worst weight-change rel. diff | losses compared | worst loss rel. diff |")
+    print(
+        "\n| case | updates | result | worst elementwise / tol | worst weight-change rel. diff | losses compared | worst loss rel. diff |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in results:
         print(
@@ -120,7 +146,9 @@ def print_table(results: list[dict[str, Any]], speeds: list[dict[str, Any]]) -> 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
+    )
     parser.add_argument("--hpg-path", type=Path, required=True, help="checkout of the authors' code")
     parser.add_argument("--algo", nargs="+", choices=list(MODULES), default=list(MODULES))
     parser.add_argument("--updates", type=int, default=10)
@@ -130,7 +158,9 @@ def main() -> None:
     parser.add_argument("--action-dims", type=int, nargs="+", default=[1, 6])
     parser.add_argument("--observations", nargs="+", choices=["states", "pixels"], default=["states", "pixels"])
     parser.add_argument("--batch-seed", type=int, default=0)
-    parser.add_argument("--noise-seed", type=int, default=1000, help="torch.manual_seed(noise_seed + k) before update k")
+    parser.add_argument(
+        "--noise-seed", type=int, default=1000, help="torch.manual_seed(noise_seed + k) before update k"
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--speed", action="store_true", help="also time the updates (interleaved, fp32 and bf16)")
     parser.add_argument("--speed-repeats", type=int, default=10)
@@ -145,6 +175,7 @@ def main() -> None:
     results: list[dict[str, Any]] = []
     speeds: list[dict[str, Any]] = []
     missing: list[str] = []
+    standalone: list[dict[str, Any]] = []
     explicit = "--algo" in sys.argv
     for algo in args.algo:
         module = algo_module(algo)
@@ -153,12 +184,16 @@ def main() -> None:
             print(f"{algo}: no module benchmarks/{MODULES[algo]}.py defining it (not checked)", flush=True)
             continue
         print(f"{algo}: {args.updates} updates per case, each from the same state", flush=True)
+        if algo not in getattr(module, "ALGOS", {}):
+            standalone.append(run_standalone(module, algo, args))
+            print(f"{algo}: {'OK' if standalone[-1]['ok'] else 'FAIL'}", flush=True)
+            continue
         for case in module.ALGOS[algo](args):
             results.append(run_case(case, args.noise_seed))
         if args.speed:
             speeds.extend(speed(module, algo, args))
     print_table(results, speeds)
-    ok = all(r["ok"] for r in results) and not (explicit and missing)
+    ok = all(r["ok"] for r in results) and all(r["ok"] for r in standalone) and not (explicit and missing)
     data = dict(
         command=" ".join(["python", "benchmarks/check_authors_reference.py", *sys.argv[1:]]),
         settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
@@ -167,11 +202,19 @@ def main() -> None:
             path=str(args.hpg_path),
             files={
                 name: file_sha256(args.hpg_path / name)
-                for name in ("agents/sac.py", "agents/stochastic_hpg.py", "models/core.py", "models/transition_model.py", "models/cnn.py", "utils/utils.py")
+                for name in (
+                    "agents/sac.py",
+                    "agents/stochastic_hpg.py",
+                    "models/core.py",
+                    "models/transition_model.py",
+                    "models/cnn.py",
+                    "utils/utils.py",
+                )
                 if (args.hpg_path / name).is_file()
             },
         ),
         results=results,
+        standalone=standalone,
         speed=speeds,
         not_checked=missing,
         ok=ok,

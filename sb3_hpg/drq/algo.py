@@ -94,9 +94,7 @@ def check_ent_coef_betas(value: Any) -> tuple[float, float]:
     return beta1, beta2
 
 
-def check_drq_options(
-    target_actor: Any, critic_loss_scale: Any, temperature_loss: Any, target_encoder: Any
-) -> None:
+def check_drq_options(target_actor: Any, critic_loss_scale: Any, temperature_loss: Any, target_encoder: Any) -> None:
     """Validate DrQ's switches (bad values raise a ``ValueError`` naming the option and its allowed values)."""
     for name, value in (("target_actor", target_actor), ("target_encoder", target_encoder)):
         if not isinstance(value, bool):
@@ -379,7 +377,6 @@ class DrQ(EncodedOffPolicyMixin, SAC):
     def _algorithm_policy_kwargs(self) -> dict[str, Any]:
         return {**super()._algorithm_policy_kwargs(), "use_sde": False, "target_actor": self.target_actor}
 
-
     def _setup_model(self) -> None:
         super()._setup_model()
         default = 2 if self.augment_images and self._averages_augmentations else 1
@@ -534,9 +531,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         losses = dict(actor_loss=(self._ent_coef() * log_prob - q_pi).mean(), entropy=-log_prob.mean().detach())
         if self.ent_coef_optimizer is not None:
             if self.temperature_loss == "alpha":  # the authors': the gradient in log alpha is scaled by alpha
-                losses["ent_coef_loss"] = (
-                    self.log_ent_coef.exp() * (-log_prob.detach() - self.target_entropy)
-                ).mean()
+                losses["ent_coef_loss"] = (self.log_ent_coef.exp() * (-log_prob.detach() - self.target_entropy)).mean()
             else:
                 losses["ent_coef_loss"] = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
         losses.update(_states=states, _actor_features=actor_features, _actions=actions_pi, _log_prob=log_prob)

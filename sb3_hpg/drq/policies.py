@@ -19,7 +19,9 @@ LOG_STD_SQUASHES = ("clamp", "tanh")
 WEIGHT_INITS = ("default", "orthogonal")
 
 
-def squash_log_std(log_std: th.Tensor, squash: str = "clamp", bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX)) -> th.Tensor:
+def squash_log_std(
+    log_std: th.Tensor, squash: str = "clamp", bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX)
+) -> th.Tensor:
     """
     Bound a raw log-SD output: ``"clamp"`` (SB3's SAC) clamps it to ``bounds``; ``"tanh"`` (SAC-AE's, the DHPG
     authors' ``StochasticActor``) maps it smoothly, ``lo + 0.5 (hi - lo) (tanh(x) + 1)``.

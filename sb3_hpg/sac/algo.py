@@ -578,7 +578,11 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         return self._lifting_loss_and_samples(states, actor_features, abstract_states)[0]
 
     def _lifting_loss_and_samples(
-        self, states: th.Tensor, actor_features: th.Tensor, abstract_states: th.Tensor, observations: th.Tensor | None = None
+        self,
+        states: th.Tensor,
+        actor_features: th.Tensor,
+        abstract_states: th.Tensor,
+        observations: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """:meth:`_lifting_loss` and the K samples of pi_bar it drew, ``(K, batch, abstract_action_dim)``."""
         mean_error, std_error, abstract_actions = self._lifting_loss_terms(
