@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from common import machine
+from stable_baselines3.common.utils import polyak_update
 
 from sb3_hpg import DrQV2
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
@@ -69,9 +70,9 @@ def measure(pixels: bool, batch_size: int, repeats: int) -> dict[str, float]:
     actor_ids = {id(p) for p in model.policy.actor_target.parameters()}
     keep = [i for i, t in enumerate(with_actor[1]) if id(t) not in actor_ids]
     without_actor = ([with_actor[0][i] for i in keep], [with_actor[1][i] for i in keep])
-    n_actor = sum(p.numel() for p in model.policy.actor_target.parameters() if id(p) in actor_ids) - sum(
-        p.numel() for p in model.policy.critic_target.features_extractor.parameters()
-    )
+    shared = {id(p) for p in model.policy.critic_target.features_extractor.parameters()}
+    actor_ids -= shared  # the target encoder is averaged with the critic target either way
+    n_actor = sum(p.numel() for p in model.policy.actor_target.parameters() if id(p) in actor_ids)
     rng = np.random.default_rng(0)
     times: dict[str, list[float]] = {"with_target_actor": [], "without_target_actor": []}
     for k in range(repeats + 1):
@@ -84,6 +85,14 @@ def measure(pixels: bool, batch_size: int, repeats: int) -> dict[str, float]:
                 times[name].append(time.perf_counter() - start)
     out = {name: float(np.median(values)) for name, values in times.items()}
     out["ratio"] = out["with_target_actor"] / out["without_target_actor"]
+    # the Polyak step of the target actor alone (what the first two differ by; robust to the machine's load)
+    actor_online = [o for o, t in zip(*with_actor, strict=True) if id(t) in actor_ids]
+    actor_target = [t for t in with_actor[1] if id(t) in actor_ids]
+    start = time.perf_counter()
+    for _ in range(50):
+        polyak_update(actor_online, actor_target, model.tau)
+    out["target_actor_polyak_seconds"] = (time.perf_counter() - start) / 50
+    out["polyak_share_of_update"] = out["target_actor_polyak_seconds"] / out["without_target_actor"]
     out["target_actor_parameters"] = int(n_actor)
     return out
 
