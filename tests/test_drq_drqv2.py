@@ -4,6 +4,7 @@ the exact ablations (HomomorphicTD3 / HomomorphicSAC with ``abstract_side=False`
 """
 
 import contextlib
+import inspect
 import io
 
 import gymnasium as gym
@@ -92,7 +93,8 @@ def test_homomorphic_sac_without_abstract_side_is_drq_bit_for_bit(pixels: bool, 
     ablation.learn(300)
     # DrQ with HomomorphicSAC's defaults: the paper's table on pixels, SB3 SAC's settings on states
     table = DEFAULT_TABLES["paper" if pixels else "states"]
-    settings = {name: value for name, value in table.items() if name not in ("n_steps", "lifting_samples")}
+    drq_arguments = inspect.signature(DrQ.__init__).parameters
+    settings = {name: value for name, value in table.items() if name in drq_arguments and name != "n_steps"}
     drq = make(DrQ, pixels, **settings, target_augmentations=1, q_augmentations=1)
     drq.learn(300)
     assert ablation.policy.homomorphism is None and ablation.policy.abstract_actor is None
