@@ -35,6 +35,15 @@ ARMS = {
     "hpg_td3 ablation": (HomomorphicTD3, {"defaults": "paper", "abstract_side": False}),
     "SB3 TD3": (TD3, {}),
 }
+#: ``--arms authors``: the arms of the authors'-table evidence, each at its table alone (``defaults="authors"``)
+AUTHORS_ARMS = {
+    "hpg_td3 authors": (HomomorphicTD3, {"defaults": "authors"}),
+    "hpg_td3 authors ablation": (HomomorphicTD3, {"defaults": "authors", "abstract_side": False}),
+    "hpg_sac authors": (HomomorphicSAC, {"defaults": "authors"}),
+    "hpg_sac authors ablation": (HomomorphicSAC, {"defaults": "authors", "abstract_side": False}),
+    "SB3 SAC": (SAC, {}),
+    "SB3 TD3": (TD3, {}),
+}
 
 
 def main() -> None:
@@ -43,23 +52,27 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--out", type=Path, default=None, help="file name under benchmarks/results/")
+    parser.add_argument("--arms", choices=("grids", "authors"), default="grids")
+    parser.add_argument("--env", default="DMC-cartpole-swingup-v0")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env = make_vec_env("DMC-cartpole-swingup-v0", n_envs=1, seed=0)
+    env = make_vec_env(args.env, n_envs=1, seed=0)
+    arms = ARMS if args.arms == "grids" else AUTHORS_ARMS
     fill = args.batch_size + 50
     models = {}
-    for label, (algo_class, kwargs) in ARMS.items():
+    for label, (algo_class, kwargs) in arms.items():
         paper = kwargs.get("defaults") == "paper"
         extra = {"n_steps": 3} if paper else {}
+        shared = {} if kwargs.get("defaults") == "authors" else dict(learning_rate=3e-4)
         model = algo_class(
             "MlpPolicy",
             env,
-            learning_rate=3e-4,
             batch_size=args.batch_size,
             buffer_size=fill + 10,
             learning_starts=fill + 1,
             policy_kwargs=dict(net_arch=[256, 256]),
             seed=0,
+            **shared,
             **extra,
             **kwargs,
         )
