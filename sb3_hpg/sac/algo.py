@@ -20,10 +20,12 @@ from sb3_hpg.sac.policies import (
     sample_squashed,
 )
 
-#: HomomorphicSAC's two tables of defaults (``defaults=``): the arguments left at ``None`` come from one of them.
-#: ``"paper"``: the paper's table 3 and the authors' stochastic agent, tuned for pixels at 1M frames.
+#: HomomorphicSAC's tables of defaults (``defaults=``): the arguments left at ``None`` come from one of them.
+#: ``"paper"``: the paper's table 3 (the schedule, temperature and K = 100 of the authors' configs, tuned for pixels
+#: at 1M frames) on this package's update -- not the authors' agent, which is ``"authors"``.
 #: ``"states"``: SB3 SAC's settings with K = 10 lifting samples, chosen by measurement on state tasks
-#: (``benchmarks/RESULTS.md``, "Issue 22"); ``ent_coef_learning_rate=None`` there means ``learning_rate``.
+#: (``benchmarks/RESULTS.md``, "The defaults a user meets first, chosen on one task and checked on two others");
+#: ``ent_coef_learning_rate=None`` there means ``learning_rate``.
 DEFAULT_TABLES: dict[str, dict[str, Any]] = {
     "paper": {
         "learning_rate": 1e-4,
@@ -123,8 +125,9 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     ``"separate"`` with ``lifting_coef=1`` and the abstract critic's gradient into f and g are the defaults because
     they measured best (``benchmarks/RESULTS.md``, cartpole swingup and 3D Mountain Car, states): at the paper's
     weight 100 the lifting gradient (1-20x the SAC gradient) saturates the acting policy, since g's image stays
-    narrow and most of pi_bar's samples fall outside it; at weight 1 it is a weak extra term on the acting policy
-    that measured ahead of SAC and of the pushforward.
+    narrow and most of pi_bar's samples fall outside it; at weight 1 it is a weak extra term on the acting policy.
+    Against the exact ablation (``abstract_side=False``, same schedule and fresh seeds) no table of this class has
+    shown a gain from the abstract side (``benchmarks/RESULTS.md``, the summary).
 
     Entropy: SB3's ``ent_coef`` machinery (``"auto"``: learned temperature alpha with target entropy
     ``target_entropy``, default -|A|) for the acting policy. The abstract actor's entropy term uses
@@ -141,11 +144,12 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     Defaults: two tables (``defaults``, :data:`DEFAULT_TABLES`) fill the arguments left at ``None`` (``learning_rate``,
     ``n_steps``, ``ent_coef``, ``ent_coef_learning_rate``, ``lifting_samples``, ``tau``, ``target_update_interval``,
     ``policy_delay``); an argument given always wins. ``"paper"`` (image observations, by default) is the paper's
-    table 3 and the authors' stochastic agent: ``learning_rate=1e-4``, ``n_steps=3``, initial temperature 0.01 with
+    table 3 (the authors' configs' settings, on this package's update): ``learning_rate=1e-4``, ``n_steps=3``, initial temperature 0.01 with
     learning rate 0.1, K = 100 lifting samples, tau 0.01, actor and targets every 2nd gradient step. ``"states"``
     (vector observations, by default) is SB3 SAC's settings (``learning_rate=3e-4``, 1-step targets, temperature
     ``"auto"`` at the learning rate, tau 0.005, actor and targets every gradient step) with K = 10 lifting samples:
-    the paper's table measured far behind SB3's SAC on state tasks (``benchmarks/RESULTS.md``, "Issue 22").
+    the paper's table measured far behind SB3's SAC on state tasks (``benchmarks/RESULTS.md``, "The defaults a user
+    meets first, chosen on one task and checked on two others").
     Both: ``buffer_size=1e6``, ``learning_starts=2000``, ``batch_size=256``, one augmentation (K = M = 1).
 
     ``"authors"`` is the authors' stochastic DHPG **as released** (``agents/stochastic_hpg.py`` with

@@ -14,8 +14,8 @@ from sb3_hpg.drqv2.algo import DrQV2
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
 
 #: HomomorphicTD3's three tables of defaults (``defaults=``): the keyword arguments not given come from one of them.
-#: ``"paper"``: the paper's table 3 and the authors' deterministic agent (DrQ-v2's settings), tuned for pixels at
-#: 1M frames. ``"states"``: SB3 TD3's settings, chosen by measurement on state tasks (``benchmarks/RESULTS.md``,
+#: ``"paper"``: the paper's table 3 (DrQ-v2's settings: the schedule and noise of the authors' configs, tuned for
+#: pixels at 1M frames) on this package's update -- not the authors' agent, which is ``"authors"``. ``"states"``: SB3 TD3's settings, chosen by measurement on state tasks (``benchmarks/RESULTS.md``,
 #: "HomomorphicTD3's state table, chosen on three tasks and checked on two others"); its constant exploration SD 0.1
 #: is SB3's docs' N(0, 0.1) (and DrQ-v2's final SD).
 #: ``target_policy_noise=None`` (paper) means the current exploration SD.
