@@ -67,3 +67,29 @@ class DictObsEnv(gym.Env):
 
 class FloatImageEnv(DictObsEnv):
     observation_space = spaces.Box(0, 1, (3, 16, 16), np.float32)
+
+
+def pin_statistics(model: OffPolicyAlgorithm) -> dict[str, list[float]]:
+    """
+    The pin of an update (the ``defaults="authors"`` tests): per parameter group of the policy (the first two parts
+    of each name) and for the learned temperature where there is one, the sum and the sum of absolute values of the
+    weights, to 4 significant digits -- robust to the CPU's float rounding, sensitive to any algorithmic change.
+    """
+    groups: dict[str, list[th.Tensor]] = {}
+    for name, value in model.policy.state_dict().items():
+        groups.setdefault(".".join(name.split(".")[:2]), []).append(value.detach().double().flatten())
+    log_ent_coef = getattr(model, "log_ent_coef", None)
+    if isinstance(log_ent_coef, th.Tensor):
+        groups["log_ent_coef"] = [log_ent_coef.detach().double().flatten()]
+    out = {}
+    for name, values in sorted(groups.items()):
+        flat = th.cat(values)
+        out[name] = [float(f"{float(flat.sum()):.4g}"), float(f"{float(flat.abs().sum()):.4g}")]
+    return out
+
+
+def assert_pin_close(ours: dict[str, list[float]], pinned: dict[str, list[float]]) -> None:
+    """Every group of a pin within 1e-3 (relative and absolute) of the recorded one."""
+    assert sorted(ours) == sorted(pinned)
+    for name in pinned:
+        np.testing.assert_allclose(ours[name], pinned[name], rtol=1e-3, atol=1e-3, err_msg=name)

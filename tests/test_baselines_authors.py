@@ -14,13 +14,13 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import pytest
 import torch as th
 
 from sb3_hpg import DBC, SACAE, DeepMDP
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from algo_helpers import assert_pin_close, pin_statistics
 from toy_envs import PointImageEnv
 
 PIN = Path(__file__).resolve().parent / "data" / "baselines_authors_fingerprints.json"
@@ -55,38 +55,19 @@ CASES = {
 }
 
 
-def statistics(model) -> dict[str, list[float]]:
-    """Per parameter group: the sum and the sum of absolute values of its weights, 4 significant digits."""
-    groups: dict[str, list[th.Tensor]] = {}
-    for name, value in model.policy.state_dict().items():
-        groups.setdefault(name.split(".")[0] + "." + name.split(".")[1], []).append(value.detach().double().flatten())
-    groups["log_ent_coef"] = [model.log_ent_coef.detach().double().flatten()]
-    out = {}
-    for name, values in sorted(groups.items()):
-        flat = th.cat(values)
-        out[name] = [float(f"{float(flat.sum()):.4g}"), float(f"{float(flat.abs().sum()):.4g}")]
-    return out
-
-
 def fingerprint(case: str, **kwargs) -> dict[str, list[float]]:
     th.set_num_threads(1)
     algo_class, pixels = CASES[case]
     model = tiny(algo_class, pixels, **kwargs)
     model.learn(40 + UPDATES)
     assert model._n_updates == UPDATES
-    return statistics(model)
-
-
-def assert_close(ours: dict[str, list[float]], pinned: dict[str, list[float]]) -> None:
-    assert ours.keys() == pinned.keys()
-    for name in pinned:
-        np.testing.assert_allclose(ours[name], pinned[name], rtol=1e-3, atol=1e-3, err_msg=name)
+    return pin_statistics(model)
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_authors_update_pinned(case):
     pinned = json.loads(PIN.read_text())[case]
-    assert_close(fingerprint(case), pinned)
+    assert_pin_close(fingerprint(case), pinned)
 
 
 @pytest.mark.parametrize(
@@ -101,7 +82,7 @@ def test_authors_update_pinned(case):
 def test_pin_detects_a_flipped_option(case, flip):
     pinned = json.loads(PIN.read_text())[case]
     with pytest.raises(AssertionError):
-        assert_close(fingerprint(case, **flip), pinned)
+        assert_pin_close(fingerprint(case, **flip), pinned)
 
 
 def test_authors_tables():

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from algo_helpers import make_model
+from algo_helpers import assert_pin_close, make_model, pin_statistics
 from toy_envs import PointImageEnv
 
 from sb3_hpg import DrQ, HomomorphicSAC
@@ -25,18 +25,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 #: reference and re-pinned (``python tests/test_sac_authors.py --record``)
 PIN_FILE = Path(__file__).resolve().parent / "data" / "sac_authors_fingerprints.json"
 PINNED = ("drq_authors_mlp", "hsac_authors_mlp", "hsac_authors_cnn_aug")
-
-
-def pin_statistics(model) -> dict[str, list[float]]:
-    """Per parameter group: the sum and the sum of absolute values of its weights, 4 significant digits."""
-    groups: dict[str, list[th.Tensor]] = {}
-    for name, value in model.policy.state_dict().items():
-        groups.setdefault(".".join(name.split(".")[:2]), []).append(value.detach().double().flatten())
-    groups["log_ent_coef"] = [model.log_ent_coef.detach().double().flatten()]
-    return {
-        name: [float(f"{float(th.cat(v).sum()):.4g}"), float(f"{float(th.cat(v).abs().sum()):.4g}")]
-        for name, v in sorted(groups.items())
-    }
 
 
 def pinned_run(case: str) -> dict[str, list[float]]:
@@ -189,11 +177,7 @@ def test_authors_ablation_is_drq_authors_with_the_target_actor_bit_for_bit(pixel
 
 @pytest.mark.parametrize("case", PINNED)
 def test_authors_update_fingerprints(case: str) -> None:
-    pinned = json.loads(PIN_FILE.read_text())[case]
-    ours = pinned_run(case)
-    assert sorted(ours) == sorted(pinned)
-    for name in pinned:
-        np.testing.assert_allclose(ours[name], pinned[name], rtol=1e-3, atol=1e-3, err_msg=name)
+    assert_pin_close(pinned_run(case), json.loads(PIN_FILE.read_text())[case])
 
 
 if __name__ == "__main__" and "--record" in sys.argv:

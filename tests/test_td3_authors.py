@@ -23,6 +23,7 @@ from sb3_hpg import DrQV2, HomomorphicTD3
 from sb3_hpg.td3.algo import DEFAULT_TABLES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from algo_helpers import assert_pin_close, pin_statistics
 from toy_envs import PointImageEnv
 
 PIN = Path(__file__).resolve().parent / "data" / "td3_authors_fingerprints.json"
@@ -58,37 +59,18 @@ CASES = {
 }
 
 
-def statistics(model: HomomorphicTD3) -> dict[str, list[float]]:
-    """Per parameter group: the sum and the sum of absolute values of its weights, 4 significant digits."""
-    groups: dict[str, list[th.Tensor]] = {}
-    for name, value in model.policy.state_dict().items():
-        parts = name.split(".")
-        groups.setdefault(".".join(parts[:2]), []).append(value.detach().double().flatten())
-    out = {}
-    for name, values in sorted(groups.items()):
-        flat = th.cat(values)
-        out[name] = [float(f"{float(flat.sum()):.4g}"), float(f"{float(flat.abs().sum()):.4g}")]
-    return out
-
-
 def fingerprint(case: str, **kwargs) -> dict[str, list[float]]:
     th.set_num_threads(1)
     model = tiny(**{**CASES[case], **kwargs})
     model.learn(LEARNING_STARTS + UPDATES)
     assert model._n_updates == UPDATES
-    return statistics(model)
-
-
-def assert_close(ours: dict[str, list[float]], pinned: dict[str, list[float]]) -> None:
-    assert sorted(ours) == sorted(pinned)
-    for name in pinned:
-        np.testing.assert_allclose(ours[name], pinned[name], rtol=1e-3, atol=1e-3, err_msg=name)
+    return pin_statistics(model)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_authors_update_pinned(case: str) -> None:
     pinned = json.loads(PIN.read_text())[case]
-    assert_close(fingerprint(case), pinned)
+    assert_pin_close(fingerprint(case), pinned)
 
 
 @pytest.mark.parametrize(
@@ -107,7 +89,7 @@ def test_authors_update_pinned(case: str) -> None:
 def test_pin_detects_a_flipped_option(flip: dict) -> None:
     pinned = json.loads(PIN.read_text())["hpg_td3_states"]
     with pytest.raises(AssertionError):
-        assert_close(fingerprint("hpg_td3_states", **flip), pinned)
+        assert_pin_close(fingerprint("hpg_td3_states", **flip), pinned)
 
 
 def test_authors_table_is_the_released_agent() -> None:
@@ -184,7 +166,7 @@ def test_actor_target_is_polyak_averaged_on_the_target_schedule(algo_class) -> N
     online = list(policy.actor.parameters())
     tau = model.tau
     for b, a, o in zip(before, after, online, strict=True):
-        th.testing.assert_close(a, (1 - tau) * b + tau * o.detach())
+        th.testing.assert_pin_close(a, (1 - tau) * b + tau * o.detach())
     policy.set_training_mode(True)
     assert not policy.actor_target.training  # targets stay in eval mode, as SB3's
 
