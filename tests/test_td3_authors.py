@@ -166,7 +166,7 @@ def test_actor_target_is_polyak_averaged_on_the_target_schedule(algo_class) -> N
     online = list(policy.actor.parameters())
     tau = model.tau
     for b, a, o in zip(before, after, online, strict=True):
-        th.testing.assert_pin_close(a, (1 - tau) * b + tau * o.detach())
+        th.testing.assert_close(a, (1 - tau) * b + tau * o.detach())
     policy.set_training_mode(True)
     assert not policy.actor_target.training  # targets stay in eval mode, as SB3's
 
