@@ -336,6 +336,22 @@ def reference_batch(batch: dict[str, th.Tensor]) -> Iterator[tuple[th.Tensor, ..
     )
 
 
+def in_our_convolution_layout(model: Any, convnet: nn.Module) -> list[th.utils.hooks.RemovableHandle]:
+    """
+    Run the reference's convolution stack (its encoder's ``convnet``) in the memory layout that ours gives its
+    encoder (``_in_convolution_layout``: channels-last on the CPU), by forward hooks (the input converted, the output
+    made NCHW-contiguous again for the reference's ``view``): its code is unchanged. The layout changes no value, but
+    oneDNN sums a convolution in another order per layout, and at a parameter's first Adam steps (lr g / (|g| + eps))
+    rounding-level differences of gradients that are ~0 move a weight by up to 2 lr: beyond :data:`TIGHT` although
+    both updates are the same arithmetic. So the checks run both sides in one layout; the speed is timed with the
+    reference as published (NCHW). Remove the returned handles to undo.
+    """
+    return [
+        convnet.register_forward_pre_hook(lambda module, args: (model._in_convolution_layout(args[0]), *args[1:])),
+        convnet.register_forward_hook(lambda module, args, output: output.contiguous()),
+    ]
+
+
 # ------------------------------------------------------------------------------------------------ the run
 @dataclasses.dataclass
 class Case:
@@ -408,15 +424,20 @@ def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
 
 
 def time_interleaved(
-    ours: Callable[[], Any], reference: Callable[[], Any], repeats: int, warmup: int = 2
+    ours: Callable[[], Any],
+    reference: Callable[[], Any],
+    repeats: int,
+    warmup: int = 2,
+    others: dict[str, Callable[[], Any]] | None = None,
 ) -> dict[str, float]:
-    """Seconds per update, ours and the reference alternating (same threads, same process), medians."""
+    """Seconds per update, ours, the reference (and ``others``) in turn (same threads, same process), medians."""
+    sides = {"ours": ours, "reference": reference, **(others or {})}
     for _ in range(warmup):
-        ours()
-        reference()
-    times: dict[str, list[float]] = dict(ours=[], reference=[])
+        for fn in sides.values():
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in sides}
     for _ in range(repeats):
-        for name, fn in (("ours", ours), ("reference", reference)):
+        for name, fn in sides.items():
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)

@@ -45,6 +45,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from authors_reference_common import in_our_convolution_layout
 from torch import nn
 
 #: one update from the same state: per group ||dw|| <= update_rtol ||w - w_before|| and at most frac_beyond of the
@@ -412,6 +413,9 @@ def check_config(module: types.ModuleType, algo: str, config: dict[str, Any], up
     """Stepwise (same state) and free-running comparisons of one configuration."""
     model = make_ours(algo, config)
     free, synced = make_reference(module, algo, config, model), make_reference(module, algo, config, model)
+    if config["pixels"]:  # the checks in one convolution layout (see in_our_convolution_layout)
+        for agent in (free, synced):
+            in_our_convolution_layout(model, agent.pixel_encoder.convnet)
     sync(model, free)
     stepwise, drift = [], []
     seconds = dict(ours=0.0, reference=0.0)

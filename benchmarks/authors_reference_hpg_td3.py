@@ -31,6 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from authors_reference_common import in_our_convolution_layout
 from torch import nn
 
 #: one update from the same state: |dw| <= atol + rtol |w| for every weight, and ||dw|| <= update_rtol ||w - w_before||
@@ -367,6 +368,9 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
         print(f"  augmentation: {augmentation}", flush=True)
         for agent in (free, synced):
             agent.aug = RoundedShift(agent.aug)
+    if config["pixels"]:  # the checks in one convolution layout (see in_our_convolution_layout)
+        for agent in (free, synced):
+            in_our_convolution_layout(model, agent.pixel_encoder.convnet)
     sync(model, free)
     stepwise, drift = [], []
     seconds = dict(ours=0.0, reference=0.0)

@@ -32,6 +32,7 @@ from authors_reference_common import (
     copy_to_reference,
     critic_pairs,
     import_authors,
+    in_our_convolution_layout,
     linear_pairs,
     linears,
     module_pairs,
@@ -90,7 +91,13 @@ def as_float(batch: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
 
 
 # ------------------------------------------------------------------------------------------------------- drq
-def drq_case(args: argparse.Namespace, pixels: bool, action_dim: int, mixed_precision: str | None = None) -> Case:
+def drq_case(
+    args: argparse.Namespace,
+    pixels: bool,
+    action_dim: int,
+    mixed_precision: str | None = None,
+    reference_in_our_layout: bool = True,
+) -> Case:
     from sb3_hpg import DrQ
 
     modules = import_authors(args.hpg_path, ["agents.sac", "models.cnn"])
@@ -138,6 +145,8 @@ def drq_case(args: argparse.Namespace, pixels: bool, action_dim: int, mixed_prec
     encoder = None
     if pixels:
         encoder = modules["models.cnn"].PixelEncoder(PIXELS, 50)
+        if reference_in_our_layout:  # the checks in one convolution layout (see in_our_convolution_layout)
+            in_our_convolution_layout(model, encoder.convnet)
         encoder_opt = th.optim.Adam(encoder.parameters(), lr=1e-4)
         pairs = [*module_pairs("encoder", policy.critic.features_extractor, encoder), *pairs]
         theirs_opts.append(encoder_opt)
@@ -190,7 +199,12 @@ def drq_case(args: argparse.Namespace, pixels: bool, action_dim: int, mixed_prec
 
 # --------------------------------------------------------------------------------------------------- hpg_sac
 def hpg_sac_case(
-    args: argparse.Namespace, pixels: bool, action_dim: int, use_aug: bool = False, mixed_precision: str | None = None
+    args: argparse.Namespace,
+    pixels: bool,
+    action_dim: int,
+    use_aug: bool = False,
+    mixed_precision: str | None = None,
+    reference_in_our_layout: bool = True,
 ) -> Case:
     from sb3_hpg import HomomorphicSAC
 
@@ -281,6 +295,8 @@ def hpg_sac_case(
     if pixels:
         pairs = [*module_pairs("encoder", policy.critic.features_extractor, agent.pixel_encoder), *pairs]
         theirs_opts.append(agent.pixel_encoder_optimizer)
+        if reference_in_our_layout:  # the checks in one convolution layout (see in_our_convolution_layout)
+            in_our_convolution_layout(model, agent.pixel_encoder.convnet)
     copy_to_reference(pairs)
 
     def reference_update(batch: dict[str, th.Tensor], k: int) -> dict[str, float]:
@@ -340,8 +356,11 @@ def hpg_sac_cases(args: argparse.Namespace) -> list[Case]:
 
 #: --algo name -> the cases it checks (check_authors_reference.py reads this)
 ALGOS = {"drq": drq_cases, "hpg_sac": hpg_sac_cases}
-#: --algo name -> (our model, the reference's update) builders for the speed measurement: a case with a dtype
+#: --algo name -> (our model, the reference's update) builders for the speed measurement: a case with a dtype, the
+#: reference as published (its convolutions in NCHW)
 SPEED = {
-    "drq": lambda args, pixels, a, mp: drq_case(args, pixels, a, mixed_precision=mp),
-    "hpg_sac": lambda args, pixels, a, mp: hpg_sac_case(args, pixels, a, mixed_precision=mp),
+    "drq": lambda args, pixels, a, mp: drq_case(args, pixels, a, mixed_precision=mp, reference_in_our_layout=False),
+    "hpg_sac": lambda args, pixels, a, mp: hpg_sac_case(
+        args, pixels, a, mixed_precision=mp, reference_in_our_layout=False
+    ),
 }

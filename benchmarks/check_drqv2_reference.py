@@ -39,6 +39,17 @@ Also checked: the augmentation (ours against ``RandomShiftsAug`` on the same ima
 and the warm-up actions (DrQ-v2's ``act`` before ``num_expl_steps`` against what our DrQV2 stores before
 ``learning_starts``: both uniform on [-1, 1], Kolmogorov-Smirnov test).
 
+Layout. Ours gives its encoder the image batch channels-last on the CPU (``_in_convolution_layout``: oneDNN's
+convolutions are ~30% faster on it); the same values summed in another order move, at the first Adam steps, the
+weights whose gradient is ~0 by up to 2 lr, beyond the tight tolerance. So the reference's encoder is fed the same
+layout during the checks (forward hooks on its ``convnet``: ``authors_reference_common.in_our_convolution_layout``; its code
+is unchanged).
+
+Speed (``--speed-repeats``, default 10; 0: off): seconds per update of ours and of the reference as published (NCHW),
+after the checks, in turn in this process on the same batch and threads (two warm-up updates each, medians), and of
+the reference fed our layout (what the layout alone gives). The seconds summed inside the checks
+(``seconds_per_update``) are kept for comparison with earlier results, but ours always runs first there after a sync.
+
 Writes ``results/drqv2_reference.json``; exits 1 if any check is beyond its tolerance.
 """
 
@@ -58,6 +69,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from authors_reference_common import in_our_convolution_layout, time_interleaved
 from common import machine, write_json
 from torch import nn
 
@@ -479,6 +491,35 @@ def run(model: Any, ref: Any, args: argparse.Namespace) -> dict[str, Any]:
     )
 
 
+def speed(model: Any, ref: Any, layout_hooks: list[Any], args: argparse.Namespace) -> dict[str, float]:
+    """
+    Seconds per update on one batch, in turn (medians): ours, the reference as published (its encoder's hooks that
+    feed it our layout removed) and the reference fed our layout (``reference_in_our_layout``).
+    """
+    batch = next(iter(batches(args)))
+    in_our_layout = copy.deepcopy(ref)  # keeps the hook
+    for hook in layout_hooks:
+        hook.remove()
+    counter = dict(ours=0, reference=0, reference_in_our_layout=0)
+
+    def side(name: str, update: Any) -> Any:
+        def run() -> None:
+            counter[name] += 1
+            th.manual_seed(args.noise_seed + counter[name])
+            update(batch)
+
+        return run
+
+    return time_interleaved(
+        side("ours", lambda b: our_update(model, b)),
+        side("reference", lambda b: reference_update(ref, b)),
+        repeats=args.speed_repeats,
+        others=dict(
+            reference_in_our_layout=side("reference_in_our_layout", lambda b: reference_update(in_our_layout, b))
+        ),
+    )
+
+
 def print_table(title: str, params: dict[str, dict[str, float]], floor: dict[str, dict[str, float]] | None) -> None:
     print(title)
     extra = f" {'floor_upd':>9s}" if floor else ""
@@ -552,10 +593,15 @@ def main() -> None:
     parser.add_argument(
         "--augment", action="store_true", help="with DrQ-v2's augmentation on both sides (theirs rounded to integers)"
     )
+    parser.add_argument(
+        "--speed-repeats", type=int, default=10, help="interleaved timed updates after the checks (0: no timing)"
+    )
     parser.add_argument("--output", default="drqv2_reference.json", help="file name under benchmarks/results")
     args = parser.parse_args()
     if args.updates < 1:
         parser.error("--updates must be >= 1")
+    if args.speed_repeats < 0:
+        parser.error("--speed-repeats must be >= 0")
     th.set_num_threads(args.threads)
 
     drqv2, _ = import_reference(args.drqv2_path.resolve())
@@ -569,6 +615,7 @@ def main() -> None:
     copy_weights(ours_g, ref_g)
     unequal = [g for g, w in snapshot(ours_g).items() if not th.equal(w, snapshot(ref_g)[g])]
     assert not unequal, f"weights differ before the first update: {unequal}"
+    layout_hooks = in_our_convolution_layout(model, ref.encoder.convnet)  # the checks in one layout (see speed)
 
     print(f"DrQV2 (ours) vs DrQ-v2 reference: batch {args.batch_size}, |A| {args.action_dim}, {args.updates} updates")
     augmentation = check_augmentation(drqv2)
@@ -580,6 +627,13 @@ def main() -> None:
     ok = result["checkpoints"]["1"]["ok"] and result["stepwise_ok"] and result["checkpoints"][str(args.updates)]["ok"]
     ok = ok and augmentation["ok"] and warmup["ok"]
     result.update(augmentation=augmentation, warmup=warmup)
+    if args.speed_repeats:
+        result["speed"] = timing = speed(model, ref, layout_hooks, args)
+        print(
+            f"speed (interleaved, {args.speed_repeats} repeats, {args.threads} thread(s), fp32): ours"
+            f" {timing['ours']:.3f} s, reference {timing['reference']:.3f} s per update (ratio {timing['ratio']:.3f});"
+            f" the reference fed our layout {timing['reference_in_our_layout']:.3f} s"
+        )
     data: dict[str, Any] = dict(
         command=" ".join(["python", "benchmarks/check_drqv2_reference.py", *sys.argv[1:]]),
         settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},

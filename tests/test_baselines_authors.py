@@ -81,8 +81,9 @@ def test_authors_update_pinned(case):
 )
 def test_pin_detects_a_flipped_option(case, flip):
     pinned = json.loads(PIN.read_text())[case]
+    flipped = fingerprint(case, **flip)  # outside pytest.raises: an error of the run is not a detection
     with pytest.raises(AssertionError):
-        assert_pin_close(fingerprint(case, **flip), pinned)
+        assert_pin_close(flipped, pinned)
 
 
 def test_authors_tables():

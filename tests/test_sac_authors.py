@@ -25,16 +25,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 #: reference and re-pinned (``python tests/test_sac_authors.py --record``)
 PIN_FILE = Path(__file__).resolve().parent / "data" / "sac_authors_fingerprints.json"
 PINNED = ("drq_authors_mlp", "hsac_authors_mlp", "hsac_authors_cnn_aug")
+#: env steps of a pinned run: 24 updates after the 64 warm-up steps, as the TD3 and baseline pins (~20). After 136
+#: updates the augmented pixel case's trajectory had diverged with the convolutions' float summation order (oneDNN's
+#: SSE4.1 against AVX2 kernels, ``ONEDNN_MAX_CPU_ISA``; NCHW against channels-last): its encoder's weight sum moved by
+#: 0.8%, beyond the pin's 1e-3. At 24 updates it stays within the pin under every one of these orders.
+PIN_STEPS = 64 + 24
 
 
-def pinned_run(case: str) -> dict[str, list[float]]:
+def pinned_run(case: str, **kwargs) -> dict[str, list[float]]:
     import update_fingerprint
 
     threads = th.get_num_threads()
     th.set_num_threads(1)
     try:
         model = update_fingerprint.CASES[case]()
-        model.learn(200)
+        for name, value in kwargs.items():  # a flipped option (attributes the update reads at each step)
+            setattr(model, name, value)
+        model.learn(PIN_STEPS)
         return pin_statistics(model)
     finally:
         th.set_num_threads(threads)
@@ -178,6 +185,22 @@ def test_authors_ablation_is_drq_authors_with_the_target_actor_bit_for_bit(pixel
 @pytest.mark.parametrize("case", PINNED)
 def test_authors_update_fingerprints(case: str) -> None:
     assert_pin_close(pinned_run(case), json.loads(PIN_FILE.read_text())[case])
+
+
+@pytest.mark.parametrize(
+    "case, flip",
+    [
+        ("hsac_authors_mlp", dict(lift_to="both")),
+        ("hsac_authors_mlp", dict(lifting_coef=10.0)),
+        ("hsac_authors_mlp", dict(temperature_loss="log_alpha")),
+        ("drq_authors_mlp", dict(temperature_loss="log_alpha")),
+        ("hsac_authors_cnn_aug", dict(critic_loss_scale=0.5)),  # the encoder's mix of TD and model losses
+    ],
+)
+def test_pin_detects_a_flipped_option(case: str, flip: dict) -> None:
+    flipped = pinned_run(case, **flip)  # outside pytest.raises: an error of the run is not a detection
+    with pytest.raises(AssertionError):
+        assert_pin_close(flipped, json.loads(PIN_FILE.read_text())[case])
 
 
 if __name__ == "__main__" and "--record" in sys.argv:

@@ -73,11 +73,15 @@ def test_authors_update_pinned(case: str) -> None:
     assert_pin_close(fingerprint(case), pinned)
 
 
+def test_action_space_target_noise_needs_the_joint_abstract_critic_step() -> None:
+    with pytest.raises(ValueError, match="abstract_critic_update='joint'"):
+        tiny(pixels=False, abstract_target_noise="action", abstract_critic_update="after")
+
+
 @pytest.mark.parametrize(
     "flip",
     [  # (target_actor is below the pin's resolution in 20 updates at tau 0.01: tested directly below)
         dict(actor_loss_noise=True),
-        dict(abstract_target_noise="action"),
         dict(abstract_critic_update="joint"),
         dict(lax_distance="paper"),
         dict(model_targets="one_step"),
@@ -88,8 +92,17 @@ def test_authors_update_pinned(case: str) -> None:
 )
 def test_pin_detects_a_flipped_option(flip: dict) -> None:
     pinned = json.loads(PIN.read_text())["hpg_td3_states"]
+    flipped = fingerprint("hpg_td3_states", **flip)  # outside pytest.raises: an error of the run is not a detection
     with pytest.raises(AssertionError):
-        assert_pin_close(fingerprint("hpg_td3_states", **flip), pinned)
+        assert_pin_close(flipped, pinned)
+
+
+def test_pin_detects_action_space_target_noise() -> None:
+    """``abstract_target_noise="action"`` needs the joint abstract-critic step: against the authors' table with it."""
+    abstract_noise = fingerprint("hpg_td3_states", abstract_critic_update="joint")
+    action_noise = fingerprint("hpg_td3_states", abstract_critic_update="joint", abstract_target_noise="action")
+    with pytest.raises(AssertionError):
+        assert_pin_close(action_noise, abstract_noise)
 
 
 def test_authors_table_is_the_released_agent() -> None:

@@ -468,7 +468,9 @@ class DrQ(EncodedOffPolicyMixin, SAC):
             assert data is not None, "target_augmentations > 1 needs the raw batch"
             total = target.q_values
             for _ in range(self.target_augmentations - 1):
-                next_observations = random_shift(data.next_observations, self.augmentation_pad)
+                next_observations = self._in_convolution_layout(
+                    random_shift(data.next_observations, self.augmentation_pad)
+                )
                 next_features = self.policy.critic_target_features(next_observations)
                 total = total + self._one_soft_td_target(next_observations, next_features, batch).q_values
             return target._replace(q_values=total / self.target_augmentations)
@@ -497,7 +499,8 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         """The critic loss averaged over M augmentations of o_t (the first is the batch's)."""
         total = critic_loss
         for _ in range(self.q_augmentations - 1):
-            features = self.policy.critic_features(random_shift(data.observations, self.augmentation_pad))
+            observations = self._in_convolution_layout(random_shift(data.observations, self.augmentation_pad))
+            features = self.policy.critic_features(observations)
             total = total + self.critic_loss_scale * self._td_loss(
                 self.policy.q_values(self.critic, features, data.actions), target_q_values
             )
@@ -543,7 +546,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
 
     def _update_actors(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         """One step of the actor(s) and of the temperature(s) on one batch."""
-        with self._autocast():
+        with self._autocast(), self._critics_frozen():
             losses = self._actor_losses(batch)
         temperature_loss = sum(losses[key] for key in ["ent_coef_loss", "abstract_ent_coef_loss"] if key in losses)
         optimizers = [*self._actor_optimizers(), *self._temperature_optimizers()]

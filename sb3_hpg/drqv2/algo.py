@@ -383,7 +383,7 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
 
     def _update_actor(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         """One step of the actor (the encoder and the critic are not stepped)."""
-        with self._autocast():
+        with self._autocast(), self._critics_frozen():
             losses = self._actor_losses(batch)
         self._step_actor(losses["actor_loss"])
         logs["actor_loss"].append(losses["actor_loss"].detach())

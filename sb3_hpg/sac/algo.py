@@ -534,7 +534,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         acting policy) on the abstract SAC loss plus the lifting loss, computed after the first step: pi_bar's
         entropy term uses the stepped alpha.
         """
-        with self._autocast():
+        with self._autocast(), self._critics_frozen():
             losses = DrQ._actor_losses(self, batch)
         acting = [self.actor.optimizer, *DrQ._temperature_optimizers(self)]
         for optimizer in acting:
@@ -542,7 +542,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         (losses["actor_loss"] + losses.get("ent_coef_loss", 0.0)).backward()
         for optimizer in acting:
             optimizer.step()
-        with self._autocast():
+        with self._autocast(), self._critics_frozen():
             abstract = self._abstract_side_losses(batch, losses, gradient_diagnostics=False)
         second = [self.abstract_actor.optimizer]
         if self.abstract_ent_coef_optimizer is not None:

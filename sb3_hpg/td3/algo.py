@@ -141,7 +141,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     :param abstract_target_noise: where the clipped noise of the abstract target action goes: ``"action"``
         (default): a_bar' = g(s', a') of the noisy a' that the critic's target reads (one target action for both
         critics); ``"abstract"`` (the authors', ``agents/hpg.py`` :284-286): a_bar' = clamp(g(s', mu'(s')) +
-        clip(sigma eps, ±c), -1, 1), a fresh draw in a_bar-space, mu' the actor of the target action
+        clip(sigma eps, ±c), -1, 1), a fresh draw in a_bar-space, mu' the actor of the target action. ``"action"``
+        needs ``abstract_critic_update="joint"`` (a ``ValueError`` otherwise)
     :param defaults: the table of the keyword arguments not given: ``"paper"``, ``"states"``, ``"authors"`` (the
         authors' released agent, above) or ``"auto"`` (``"paper"`` for image observations, ``"states"`` otherwise;
         see above)
@@ -188,6 +189,12 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         self.abstract_target_noise = abstract_target_noise
         options = AbstractSideOptions.pop_from(kwargs)
         options.check_hpg_update(hpg_update)
+        if abstract_target_noise == "action" and options.abstract_critic_update == "after":
+            raise ValueError(
+                "abstract_target_noise='action' maps the critic step's noisy a' through g, so it needs the abstract "
+                "critic in that step (abstract_critic_update='joint'); with abstract_critic_update='after' (the "
+                "authors' separate step) use abstract_target_noise='abstract'"
+            )
         init_setup_model = kwargs.pop("_init_setup_model", True)
         self.hpg_update = hpg_update
         self._init_homomorphic(options, kwargs.get("batch_size", 256))
@@ -307,8 +314,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     def _actor_losses(self, batch: EncodedBatch) -> dict[str, th.Tensor]:
         """
         DrQ-v2's DPG loss ``-min_j Q_j(s, a)`` and the HPG loss ``-min_j Q_bar_j(f(s), g(s, a))`` with the same
-        a = pi(s) + clipped noise, on detached states: their gradient reaches the actor's parameters (and the
-        critics', f's and g's .grad, which are never stepped by it).
+        a = pi(s) + clipped noise, on detached states: their gradient reaches the actor's parameters (and g's .grad,
+        never stepped by it; the critics' Q-networks are frozen there: ``_critics_frozen``).
         """
         losses = super()._actor_losses(batch)
         if not self.abstract_side:
@@ -329,7 +336,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         if not self.abstract_side:
             super()._update_actor(batch, logs)
             return
-        with self._autocast():
+        with self._autocast(), self._critics_frozen():
             losses = self._actor_losses(batch)
         dpg_loss, hpg_loss = losses["actor_loss"], losses["hpg_loss"]
         if self._pending_diagnostics:
@@ -346,7 +353,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
             self._step_actor(actor_loss)
         else:  # independent: a DPG step, then an HPG step with the updated actor
             self._step_actor(dpg_loss)
-            with self._autocast():
+            with self._autocast(), self._critics_frozen():
                 hpg_loss = self._actor_losses(batch)["hpg_loss"]
             self._step_actor(hpg_loss)
             actor_loss = dpg_loss + hpg_loss
