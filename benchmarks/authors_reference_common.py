@@ -25,7 +25,11 @@ their change. Per parameter: every element |dw| <= atol + rtol |w| and ||dw|| <=
 losses |dl| <= loss_atol + loss_rtol |l|. One exception, at a parameter's first Adam step only: the step is
 lr g / (|g| + 1e-8), so an element whose gradient is at the rounding floor (|g| ~ 1e-9, a cancellation; typically a
 zero-initialised bias of a hidden layer) moves by a rounding-dependent fraction of lr on either side: there the
-elementwise bound is ``first_step_atol`` (0.25 lr) + rtol |w|; the parameter's weight-change bound still holds.
+elementwise bound is ``first_step_atol`` (0.25 lr) + rtol |w|, and the parameter's weight-change bound is over the
+elements that the reference's first step moved by >= 0.5 lr (|g| >~ eps; a mismatch of the update still moves
+those): on a 2-core AMD EPYC with AVX2 only (Zen 3), the stochastic DHPG's zero-initialised ``transition.fc.1.bias``
+(256 elements, many at the rounding floor) differed by 1.09e-2 of its change over all elements, 0.95e-2 on AVX-512,
+at the code before and after the channels-last change alike.
 """
 
 from __future__ import annotations
@@ -244,8 +248,16 @@ def compare_pairs(
         a, b = pair.our_value().double(), pair.theirs.detach().double()
         diff = (a - b).abs()
         moved = (b - before[pair.name]).norm()
-        dnorm = diff.norm()
-        atol = tol["first_step_atol"] if pair.name in first_step else tol["atol"]
+        if pair.name in first_step:
+            atol = tol["first_step_atol"]
+            # the group bound over the elements Adam moved by >= 0.5 lr (|g| >~ eps); those it moved less, at the
+            # rounding floor, are bounded elementwise (first_step_atol) only: see the module docstring
+            stepped = (b - before[pair.name]).abs() >= 2 * atol
+            moved = (b - before[pair.name])[stepped].norm()
+            dnorm = diff[stepped].norm()
+        else:
+            atol = tol["atol"]
+            dnorm = diff.norm()
         rows[pair.name] = dict(
             max_abs=float(diff.max()),
             tol_ratio=float((diff / (atol + tol["rtol"] * b.abs())).max()),

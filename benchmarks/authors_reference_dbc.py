@@ -471,11 +471,18 @@ def configs(algo: str, batch_size_pixels: int) -> list[dict[str, Any]]:
     return out
 
 
-def time_updates(module: types.ModuleType, algo: str, batch_size: int, repeats: int) -> dict[str, float]:
-    """Seconds per update, pixels (batch_size x 9x84x84, |A| = 6, augmented), interleaved: theirs, ours fp32 / bf16."""
+def time_updates(
+    module: types.ModuleType, algo: str, batch_size: int, repeats: int, pixels: bool = True
+) -> dict[str, float]:
+    """Seconds per update, |A| = 6, pixels (batch_size x 9x84x84, augmented) or states (7-d, batch 256), interleaved:
+    theirs, ours fp32 / bf16."""
     from sb3_hpg.common.precision import CPU_BF16_FLAGS, cpu_flags
 
-    config = dict(pixels=True, augment=True, obs_shape=(9, 84, 84), action_dim=6, batch_size=batch_size)
+    config = (
+        dict(pixels=True, augment=True, obs_shape=(9, 84, 84), action_dim=6, batch_size=batch_size)
+        if pixels
+        else dict(pixels=False, augment=False, obs_shape=(7,), action_dim=6, batch_size=256)
+    )
     ours = make_ours(algo, config)
     agent = make_reference(module, algo, config, ours)
     sides: dict[str, Callable[[dict[str, th.Tensor], int], Any]] = {
@@ -506,6 +513,10 @@ def run_algo(algo: str, args: argparse.Namespace) -> dict[str, Any]:
     if args.time_repeats > 0:
         results["seconds_per_update"] = time_updates(module, algo, args.time_batch_size, args.time_repeats)
         print(f"{algo} seconds per update: {results['seconds_per_update']}", flush=True)
+        if algo != "sac_ae":  # SAC-AE reconstructs images: no state variant on either side
+            repeats = max(args.time_repeats, getattr(args, "state_time_repeats", 0))
+            results["states_seconds_per_update"] = time_updates(module, algo, 256, repeats, pixels=False)
+            print(f"{algo} seconds per update, states: {results['states_seconds_per_update']}", flush=True)
     return results
 
 

@@ -426,9 +426,16 @@ def configs(batch_size_pixels: int) -> list[dict[str, Any]]:
     return out
 
 
-def time_updates(hpg: types.ModuleType, batch_size: int, repeats: int, action_dim: int = 6) -> dict[str, float]:
-    """Seconds per update, pixels (batch_size x 9x84x84), interleaved: reference, ours fp32, ours bf16."""
-    config = dict(pixels=True, augment=False, obs_shape=(9, 84, 84), action_dim=action_dim, batch_size=batch_size)
+def time_updates(
+    hpg: types.ModuleType, batch_size: int, repeats: int, action_dim: int = 6, pixels: bool = True
+) -> dict[str, float]:
+    """Seconds per update, pixels (batch_size x 9x84x84) or states (7-d, batch 256), interleaved: reference, ours fp32,
+    ours bf16."""
+    config = (
+        dict(pixels=True, augment=False, obs_shape=(9, 84, 84), action_dim=action_dim, batch_size=batch_size)
+        if pixels
+        else dict(pixels=False, augment=False, obs_shape=(7,), action_dim=action_dim, batch_size=256)
+    )
     from sb3_hpg.common.precision import CPU_BF16_FLAGS, cpu_flags
 
     sides: dict[str, tuple[Callable[[dict[str, th.Tensor], int], Any], Any]] = {}
@@ -460,6 +467,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.time_repeats > 0:
         results["seconds_per_update"] = time_updates(hpg, args.time_batch_size, args.time_repeats)
         print(f"hpg_td3 seconds per update: {results['seconds_per_update']}", flush=True)
+        repeats = max(args.time_repeats, getattr(args, "state_time_repeats", 0))
+        results["states_seconds_per_update"] = time_updates(hpg, 256, repeats, pixels=False)
+        print(f"hpg_td3 seconds per update, states: {results['states_seconds_per_update']}", flush=True)
     return results
 
 

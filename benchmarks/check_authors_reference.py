@@ -65,6 +65,7 @@ def run_standalone(module: Any, algo: str, args: argparse.Namespace) -> dict[str
         pixel_batch_size=args.pixel_batch_size,
         time_batch_size=args.pixel_batch_size,
         time_repeats=args.speed_repeats if args.speed else 0,
+        state_time_repeats=args.state_speed_repeats,
     )
     runner = module.run_algo if hasattr(module, "run_algo") else None
     result = runner(algo, settings) if runner is not None and algo not in ("hpg_td3",) else module.run(settings)
@@ -109,7 +110,8 @@ def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, An
                         with th.autocast("cpu", dtype=th.bfloat16):
                             case.reference_update(batch, counter["reference"])
 
-                timing = time_interleaved(ours, reference, repeats=args.speed_repeats)
+                repeats = args.speed_repeats if pixels else max(args.speed_repeats, args.state_speed_repeats)
+                timing = time_interleaved(ours, reference, repeats=repeats)
                 row = dict(algo=algo, pixels=pixels, action_dim=action_dim, precision=precision, **timing)
                 print(
                     f"  speed {algo} {'pixels' if pixels else 'states'} |A|={action_dim} {precision}:"
@@ -164,6 +166,12 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--speed", action="store_true", help="also time the updates (interleaved, fp32 and bf16)")
     parser.add_argument("--speed-repeats", type=int, default=10)
+    parser.add_argument(
+        "--state-speed-repeats",
+        type=int,
+        default=300,
+        help="timed updates of the state cases at least (a state update takes milliseconds: few repeats are noise)",
+    )
     parser.add_argument("--output", default="authors_reference.json", help="file name under benchmarks/results")
     args = parser.parse_args()
     if args.updates < 1:

@@ -237,16 +237,11 @@ class RepresentationSAC(DrQ):
         """
         return True
 
-    def _encode_batch(self, data: HomomorphicReplayBufferSamples) -> EncodedBatch:
-        if self.n_steps == 1 or self._reads_one_step_fields():
-            return super()._encode_batch(data)
-        # No loss reads o_{t+1}: encode the batch as a 1-step one (o_t and o_{t+n} only; the one_step_next_* fields
-        # of the result then hold o_{t+n}'s and must not be read)
-        n_steps, self.n_steps = self.n_steps, 1
-        try:
-            return super()._encode_batch(data)
-        finally:
-            self.n_steps = n_steps
+    def _reads_one_step_next_features(self) -> bool:
+        return self._reads_one_step_fields()
+
+    def _draws_unread_one_step_shift(self) -> bool:
+        return False  # an unread o_{t+1} is neither augmented nor encoded (its features None: a read fails loudly)
 
     def _has_separate_step(self) -> bool:
         """Whether each gradient step ends with :meth:`_separate_step` (subclasses: ``reconstruction_step``)."""

@@ -81,8 +81,10 @@ def mirror_decoder(encoder: nn.Module, observation_space: spaces.Space, features
 def reconstruction_target(observations: th.Tensor, bits: int) -> th.Tensor:
     """
     SAC-AE's (and the DBC code base's) ``preprocess_obs``: uint8-valued images quantised to ``bits`` bits, centred
-    to [-0.5, 0.5) and dequantised with uniform noise of one bin.
+    to [-0.5, 0.5) and dequantised with uniform noise of one bin. In NCHW whatever the input's layout (the encoder's
+    batch is channels-last on the CPU): ``rand_like`` draws in memory order, so each pixel gets the noise draw it gets
+    in NCHW (as in the authors' code), and the target is in the layout of the decoder's output.
     """
     bins = 2**bits
-    quantised = th.floor(observations.float() / 2 ** (8 - bits))
+    quantised = th.floor(observations.contiguous().float() / 2 ** (8 - bits))
     return quantised / bins - 0.5 + th.rand_like(quantised) / bins
