@@ -435,24 +435,41 @@ def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
     )
 
 
+def seconds_per_update(times: list[float], cycle: int = 2) -> float:
+    """
+    Seconds per update from consecutive update times: the median over blocks of ``cycle`` consecutive updates of their
+    mean. The delayed actor (and target) steps every second update, so single update times alternate between two
+    levels (HomomorphicSAC states: ~27 and ~100 ms ours, ~33 and ~550 ms theirs) and a median of them is either level,
+    whichever parity the timed updates happen to favour; every block holds one update of each phase.
+    """
+    blocks = [sum(times[i : i + cycle]) / cycle for i in range(0, len(times) - cycle + 1, cycle)]
+    if not blocks:
+        raise ValueError(f"need at least {cycle} timed updates, got {len(times)}")
+    return float(np.median(blocks))
+
+
 def time_interleaved(
     ours: Callable[[], Any],
     reference: Callable[[], Any],
     repeats: int,
     warmup: int = 2,
     others: dict[str, Callable[[], Any]] | None = None,
+    cycle: int = 2,
 ) -> dict[str, float]:
-    """Seconds per update, ours, the reference (and ``others``) in turn (same threads, same process), medians."""
+    """
+    Seconds per update, ours, the reference (and ``others``) in turn (same threads, same process): ``repeats``
+    (rounded up to a multiple of ``cycle``) timed updates each after ``warmup``, :func:`seconds_per_update`.
+    """
     sides = {"ours": ours, "reference": reference, **(others or {})}
     for _ in range(warmup):
         for fn in sides.values():
             fn()
     times: dict[str, list[float]] = {name: [] for name in sides}
-    for _ in range(repeats):
+    for _ in range(-(-repeats // cycle) * cycle):
         for name, fn in sides.items():
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
-    out = {name: float(np.median(values)) for name, values in times.items()}
+    out = {name: seconds_per_update(values, cycle) for name, values in times.items()}
     out["ratio"] = out["ours"] / out["reference"]
     return out

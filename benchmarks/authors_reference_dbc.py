@@ -45,7 +45,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from authors_reference_common import in_our_convolution_layout
+from authors_reference_common import in_our_convolution_layout, seconds_per_update
 from torch import nn
 
 #: one update from the same state: per group ||dw|| <= update_rtol ||w - w_before|| and at most frac_beyond of the
@@ -492,6 +492,7 @@ def time_updates(
     if cpu_flags() & set(CPU_BF16_FLAGS):
         ours_bf16 = make_ours(algo, config, mixed_precision="bf16")
         sides["ours_bf16"] = lambda b, k: our_update(ours_bf16, b)
+    repeats = -(-repeats // 2) * 2  # whole cycles of the delayed actor (seconds_per_update)
     times: dict[str, list[float]] = {name: [] for name in sides}
     for k, batch in enumerate(batches(config, repeats + 1, seed=2), start=1):
         for name, update in sides.items():
@@ -500,7 +501,7 @@ def time_updates(
             update(batch, k)
             if k > 1:  # the first update warms up
                 times[name].append(time.perf_counter() - start)
-    return {name: float(np.median(values)) for name, values in times.items()}
+    return {name: seconds_per_update(values) for name, values in times.items()}
 
 
 def run_algo(algo: str, args: argparse.Namespace) -> dict[str, Any]:

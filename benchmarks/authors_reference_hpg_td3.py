@@ -31,7 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from authors_reference_common import in_our_convolution_layout
+from authors_reference_common import in_our_convolution_layout, seconds_per_update
 from torch import nn
 
 #: one update from the same state: |dw| <= atol + rtol |w| for every weight, and ||dw|| <= update_rtol ||w - w_before||
@@ -446,6 +446,7 @@ def time_updates(
     if cpu_flags() & set(CPU_BF16_FLAGS):
         ours_bf16 = make_ours(config, mixed_precision="bf16")
         sides["ours_bf16"] = (lambda b, k: our_update(ours_bf16, b), ours_bf16)
+    repeats = -(-repeats // 2) * 2  # whole cycles of the delayed actor (seconds_per_update)
     times: dict[str, list[float]] = {name: [] for name in sides}
     for k, batch in enumerate(batches(config, repeats + 1, seed=2), start=1):
         for name, (update, _) in sides.items():
@@ -454,7 +455,7 @@ def time_updates(
             update(batch, k)
             if k > 1:  # the first update warms up
                 times[name].append(time.perf_counter() - start)
-    return {name: float(np.median(values)) for name, values in times.items()}
+    return {name: seconds_per_update(values) for name, values in times.items()}
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

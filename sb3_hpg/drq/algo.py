@@ -560,5 +560,8 @@ class DrQ(EncodedOffPolicyMixin, SAC):
                 logs[key.removeprefix("diagnostics/")].append(value.detach())
         logs["ent_coef"].append(self._ent_coef().detach())
 
+    def _reads_one_step_next_features(self) -> bool:
+        return False  # DrQ's losses read o_t and o_{t+n} only (subclasses with model losses say otherwise)
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), *self._excluded_encoded_save_params(), "actor_target"]
