@@ -5,8 +5,11 @@ same batches and the same random draws (``torch.manual_seed`` before each update
 and the lax bisimulation permutation included), each of ``--updates`` (10) updates compared from the same state
 (the reference put into our exact state before each update: weights, targets, the target actor, Adam moments and
 step counts, the temperature) at tight tolerances (``authors_reference_common.TIGHT``); pixels (9x84x84) and
-states, |A| = 1 and |A| > 1. Then (``--speed``) seconds per update, ours against the reference, interleaved in this
-process with the same threads, fp32 and bf16.
+states, |A| = 1 and |A| > 1. Pixel checks run both sides' convolutions in one memory layout
+(``authors_reference_common.in_our_convolution_layout``). Then (``--speed``) seconds per update, ours against the
+reference as published, in turn in this process with the same threads, fp32 and bf16 (where the CPU has it):
+``--speed-repeats`` timed updates per pixel pair, at least ``--state-speed-repeats`` (300) per state pair, each
+figure the median of two-update means (``authors_reference_common.seconds_per_update``: the delayed actor).
 
     git clone https://github.com/sahandrez/homomorphic_policy_gradient /work/ref/hpg   # checked at bf24c87
     OMP_NUM_THREADS=1 python benchmarks/check_authors_reference.py --hpg-path /work/ref/hpg [--algo hpg_sac drq]
