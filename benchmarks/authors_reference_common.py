@@ -323,6 +323,29 @@ def pixel_batches(
         )
 
 
+def loss_dicts_close(a: dict[str, float], b: dict[str, float], atol: float, rtol: float) -> bool:
+    """The same losses on both sides, each within ``atol + rtol |b|`` (the standalone TD3 and baseline checks)."""
+    return set(a) == set(b) and all(abs(a[n] - b[n]) <= atol + rtol * abs(b[n]) for n in b)
+
+
+def config_batches(config: dict[str, Any], n: int, seed: int) -> Iterator[dict[str, th.Tensor]]:
+    """``n`` batches of a standalone check's ``config`` (``batch_size``, ``obs_shape``, ``pixels``, ``action_dim``)."""
+    rng = np.random.default_rng(seed)
+    b, shape = config["batch_size"], (config["batch_size"], *config["obs_shape"])
+    for _ in range(n):
+        if config["pixels"]:
+            obs, next_obs = (th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)) for _ in range(2))
+        else:
+            obs, next_obs = (th.as_tensor(rng.normal(size=shape).astype(np.float32)) for _ in range(2))
+        yield dict(
+            obs=obs,
+            action=th.as_tensor(rng.uniform(-1, 1, (b, config["action_dim"])).astype(np.float32)),
+            reward=th.as_tensor(rng.normal(size=(b, 1)).astype(np.float32)),
+            discount=th.full((b, 1), GAMMA**N_STEPS, dtype=th.float32),
+            next_obs=next_obs,
+        )
+
+
 def samples(batch: dict[str, th.Tensor]) -> Any:
     """Our replay sample of a batch: the n-step fields (the authors' agents read no 1-step field); no termination."""
     from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples

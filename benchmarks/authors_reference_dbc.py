@@ -38,14 +38,20 @@ import importlib.util
 import sys
 import time
 import types
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from authors_reference_common import in_our_convolution_layout, seconds_per_update
+from authors_reference_common import (
+    config_batches,
+    in_our_convolution_layout,
+    loss_dicts_close,
+    samples,
+    seconds_per_update,
+)
 from torch import nn
 
 #: one update from the same state: per group ||dw|| <= update_rtol ||w - w_before|| and at most frac_beyond of the
@@ -56,7 +62,7 @@ from torch import nn
 #: tol_ratio ~20 on single weights, with update_rel < 1e-4; a real mismatch moves whole groups (update_rel >= 0.3)
 TIGHT: dict[str, float] = dict(atol=1e-6, rtol=1e-5, update_rtol=1e-2, loss_atol=1e-6, loss_rtol=1e-5, frac_beyond=1e-3)
 DRIFT: dict[str, float] = dict(update_rtol=0.2, loss_atol=1e-2, loss_rtol=5e-2)
-GAMMA, N_STEPS, LR = 0.99, 3, 1e-4
+LR = 1e-4
 AGENTS = {"dbc": ("agents.dbc", "DBCAgent"), "deepmdp": ("agents.deepmdp", "DeepMDPAgent"),
           "sac_ae": ("agents.sacae", "SACAEAgent")}  # fmt: skip
 
@@ -202,15 +208,7 @@ def make_ours(algo: str, config: dict[str, Any], mixed_precision: str | None = N
 
 
 def our_update(model: Any, batch: dict[str, th.Tensor]) -> dict[str, float]:
-    from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
-
-    zeros = th.zeros_like(batch["reward"])
-    samples = HomomorphicReplayBufferSamples(
-        observations=batch["obs"], actions=batch["action"], next_observations=batch["next_obs"], dones=zeros,
-        rewards=batch["reward"], discounts=batch["discount"], one_step_next_observations=batch["next_obs"],
-        one_step_rewards=batch["reward"], one_step_dones=zeros,
-    )  # fmt: skip
-    losses = model.train_on_samples(samples)
+    losses = model.train_on_samples(samples(batch))
     out = {k: v for k, v in losses.items() if k in ("critic_loss", "actor_loss", "ent_coef_loss", "transition_loss",
                                                     "reward_loss", "bisimulation_loss")}  # fmt: skip
     if "reconstruction_loss" in losses:
@@ -382,27 +380,6 @@ def compare(model: Any, agent: Any, before: dict[str, tuple[th.Tensor, th.Tensor
     return out
 
 
-def losses_ok(a: dict[str, float], b: dict[str, float], atol: float, rtol: float) -> bool:
-    return set(a) == set(b) and all(abs(a[n] - b[n]) <= atol + rtol * abs(b[n]) for n in b)
-
-
-def batches(config: dict[str, Any], n: int, seed: int) -> Iterator[dict[str, th.Tensor]]:
-    rng = np.random.default_rng(seed)
-    b, shape = config["batch_size"], (config["batch_size"], *config["obs_shape"])
-    for _ in range(n):
-        if config["pixels"]:
-            obs, next_obs = (th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)) for _ in range(2))
-        else:
-            obs, next_obs = (th.as_tensor(rng.normal(size=shape).astype(np.float32)) for _ in range(2))
-        yield dict(
-            obs=obs,
-            action=th.as_tensor(rng.uniform(-1, 1, (b, config["action_dim"])).astype(np.float32)),
-            reward=th.as_tensor(rng.normal(size=(b, 1)).astype(np.float32)),
-            discount=th.full((b, 1), GAMMA**N_STEPS, dtype=th.float32),
-            next_obs=next_obs,
-        )
-
-
 def reference_step(model: Any, k: int) -> int:
     """Their step counter at our update k: actor and target when even, where ours steps them."""
     first = bool(getattr(model, "delayed_updates_at_first_step", False))
@@ -419,7 +396,7 @@ def check_config(module: types.ModuleType, algo: str, config: dict[str, Any], up
     sync(model, free)
     stepwise, drift = [], []
     seconds = dict(ours=0.0, reference=0.0)
-    for k, batch in enumerate(batches(config, updates, seed=1), start=1):
+    for k, batch in enumerate(config_batches(config, updates, seed=1), start=1):
         sync(model, synced)
         before = flat_groups(model, synced)
         step = reference_step(model, k)
@@ -436,7 +413,7 @@ def check_config(module: types.ModuleType, algo: str, config: dict[str, Any], up
             if name != "free":
                 seconds["ours" if name == "ours" else "reference"] += time.perf_counter() - start
         params = compare(model, synced, before)
-        ok = losses_ok(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
+        ok = loss_dicts_close(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
             p["frac_beyond"] <= TIGHT["frac_beyond"] and p["update_rel"] <= TIGHT["update_rtol"]
             for p in params.values()
         )
@@ -449,7 +426,9 @@ def check_config(module: types.ModuleType, algo: str, config: dict[str, Any], up
             + f"; same state {'OK' if ok else 'FAIL'} (worst {worst[0]} tol_ratio {worst[1]['tol_ratio']:.2e})",
             flush=True,
         )
-    drift_ok = all(losses_ok(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift)
+    drift_ok = all(
+        loss_dicts_close(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift
+    )
     return dict(
         config={k: (list(v) if isinstance(v, tuple) else v) for k, v in config.items()},
         stepwise=stepwise,
@@ -494,7 +473,7 @@ def time_updates(
         sides["ours_bf16"] = lambda b, k: our_update(ours_bf16, b)
     repeats = -(-repeats // 2) * 2  # whole cycles of the delayed actor (seconds_per_update)
     times: dict[str, list[float]] = {name: [] for name in sides}
-    for k, batch in enumerate(batches(config, repeats + 1, seed=2), start=1):
+    for k, batch in enumerate(config_batches(config, repeats + 1, seed=2), start=1):
         for name, update in sides.items():
             th.manual_seed(k)
             start = time.perf_counter()

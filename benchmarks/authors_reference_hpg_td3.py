@@ -24,14 +24,20 @@ import importlib
 import sys
 import time
 import types
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from authors_reference_common import in_our_convolution_layout, seconds_per_update
+from authors_reference_common import (
+    config_batches,
+    in_our_convolution_layout,
+    loss_dicts_close,
+    samples,
+    seconds_per_update,
+)
 from torch import nn
 
 #: one update from the same state: |dw| <= atol + rtol |w| for every weight, and ||dw|| <= update_rtol ||w - w_before||
@@ -41,7 +47,7 @@ from torch import nn
 #: move by a fraction of lr that fp32 rounding of g decides; seen: 2 to 3 times the bound, update_rel 3e-5)
 TIGHT: dict[str, float] = dict(atol=1e-6, rtol=1e-5, update_rtol=1e-2, loss_atol=1e-6, loss_rtol=1e-5, frac_beyond=1e-3)
 DRIFT: dict[str, float] = dict(update_rtol=0.2, loss_atol=1e-2, loss_rtol=5e-2)
-GAMMA, N_STEPS, SD, CLIP, LR, TAU = 0.99, 3, 0.2, 0.3, 1e-4, 0.01
+SD, CLIP, LR, TAU = 0.2, 0.3, 1e-4, 0.01
 LOSSES = ("critic_loss", "abstract_critic_loss", "actor_loss")
 
 
@@ -181,21 +187,7 @@ def make_ours(config: dict[str, Any], mixed_precision: str | None = None) -> Any
 
 
 def our_update(model: Any, batch: dict[str, th.Tensor]) -> dict[str, float]:
-    from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
-
-    zeros = th.zeros_like(batch["reward"])
-    samples = HomomorphicReplayBufferSamples(
-        observations=batch["obs"],
-        actions=batch["action"],
-        next_observations=batch["next_obs"],
-        dones=zeros,
-        rewards=batch["reward"],
-        discounts=batch["discount"],
-        one_step_next_observations=batch["next_obs"],
-        one_step_rewards=batch["reward"],
-        one_step_dones=zeros,
-    )
-    losses = model.train_on_samples(samples)
+    losses = model.train_on_samples(samples(batch))
     return {name: losses[name] for name in LOSSES if name in losses}
 
 
@@ -337,27 +329,6 @@ def compare(
     return out
 
 
-def losses_ok(a: dict[str, float], b: dict[str, float], atol: float, rtol: float) -> bool:
-    return set(a) == set(b) and all(abs(a[n] - b[n]) <= atol + rtol * abs(b[n]) for n in b)
-
-
-def batches(config: dict[str, Any], n: int, seed: int) -> Iterator[dict[str, th.Tensor]]:
-    rng = np.random.default_rng(seed)
-    b, shape = config["batch_size"], (config["batch_size"], *config["obs_shape"])
-    for _ in range(n):
-        if config["pixels"]:
-            obs, next_obs = (th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)) for _ in range(2))
-        else:
-            obs, next_obs = (th.as_tensor(rng.normal(size=shape).astype(np.float32)) for _ in range(2))
-        yield dict(
-            obs=obs,
-            action=th.as_tensor(rng.uniform(-1, 1, (b, config["action_dim"])).astype(np.float32)),
-            reward=th.as_tensor(rng.normal(size=(b, 1)).astype(np.float32)),
-            discount=th.full((b, 1), GAMMA**N_STEPS, dtype=th.float32),
-            next_obs=next_obs,
-        )
-
-
 def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) -> dict[str, Any]:
     """Stepwise (same state) and free-running comparisons of one configuration."""
     model = make_ours(config)
@@ -374,7 +345,7 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
     sync(model, free)
     stepwise, drift = [], []
     seconds = dict(ours=0.0, reference=0.0)
-    for k, batch in enumerate(batches(config, updates, seed=1), start=1):
+    for k, batch in enumerate(config_batches(config, updates, seed=1), start=1):
         sync(model, synced)
         before = flat_groups(model, synced)
         losses: dict[str, dict[str, float]] = {}
@@ -390,7 +361,7 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
             if name != "free":
                 seconds["ours" if name == "ours" else "reference"] += time.perf_counter() - start
         params = compare(model, synced, before)
-        ok = losses_ok(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
+        ok = loss_dicts_close(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
             p["frac_beyond"] <= TIGHT["frac_beyond"] and p["update_rel"] <= TIGHT["update_rtol"]
             for p in params.values()
         )
@@ -403,7 +374,9 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
             + f"; same state {'OK' if ok else 'FAIL'} (worst {worst[0]} tol_ratio {worst[1]['tol_ratio']:.2e})",
             flush=True,
         )
-    drift_ok = all(losses_ok(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift)
+    drift_ok = all(
+        loss_dicts_close(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift
+    )
     return dict(
         config={k: (list(v) if isinstance(v, tuple) else v) for k, v in config.items()},
         augmentation=augmentation,
@@ -448,7 +421,7 @@ def time_updates(
         sides["ours_bf16"] = (lambda b, k: our_update(ours_bf16, b), ours_bf16)
     repeats = -(-repeats // 2) * 2  # whole cycles of the delayed actor (seconds_per_update)
     times: dict[str, list[float]] = {name: [] for name in sides}
-    for k, batch in enumerate(batches(config, repeats + 1, seed=2), start=1):
+    for k, batch in enumerate(config_batches(config, repeats + 1, seed=2), start=1):
         for name, (update, _) in sides.items():
             th.manual_seed(k)
             start = time.perf_counter()

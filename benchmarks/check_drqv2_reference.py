@@ -69,7 +69,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from authors_reference_common import in_our_convolution_layout, time_interleaved
+from authors_reference_common import in_our_convolution_layout, samples, time_interleaved
 from common import machine, write_json
 from torch import nn
 
@@ -296,21 +296,7 @@ def our_groups(model: Any) -> dict[str, nn.Module]:
 
 
 def our_update(model: Any, batch: dict[str, th.Tensor]) -> dict[str, float]:
-    from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples
-
-    zeros = th.zeros_like(batch["reward"])
-    samples = HomomorphicReplayBufferSamples(
-        observations=batch["obs"],
-        actions=batch["action"],
-        next_observations=batch["next_obs"],
-        dones=zeros,
-        rewards=batch["reward"],
-        discounts=batch["discount"],
-        one_step_next_observations=batch["next_obs"],
-        one_step_rewards=batch["reward"],
-        one_step_dones=zeros,
-    )
-    losses = model.train_on_samples(samples)
+    losses = model.train_on_samples(samples(batch))
     return dict(critic_loss=float(losses["critic_loss"]), actor_loss=float(losses["actor_loss"]))
 
 
