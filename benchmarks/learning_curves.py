@@ -254,8 +254,12 @@ def suite_command(args: argparse.Namespace, folder: Path) -> list[str]:
     algos, algo_params = [], []
     for name in args.algos:
         algo, params, policy_kwargs = algo_spec(name, args.steps, args.hidden, true_homomorphism, args.table)
-        if args.sac_noise and algo in ("sac", "hpg_sac"):
-            kind, sigma = args.sac_noise.split(":")
+        family_noise = (
+            args.sac_noise if algo in ("sac", "hpg_sac") else args.td3_noise if algo in ("td3", "hpg_td3") else None
+        )
+        if family_noise:
+            kind, sigma = family_noise.split(":")
+            params = {key: value for key, value in params.items() if not key.startswith("noise_")}
             params.update(noise_type={"ou": "ornstein-uhlenbeck", "normal": "normal"}[kind], noise_std=float(sigma))
         params["policy_kwargs"] = f"dict({', '.join(f'{k}={v!r}' for k, v in policy_kwargs.items())})"
         algos.append(name if name == algo else f"{name}={algo}")
@@ -290,6 +294,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-freq", type=int, default=1, help="env steps per gradient step (every algorithm)")
     parser.add_argument("--save-freq", type=int, default=5_000, help="checkpoint every N steps (resumable runs)")
     parser.add_argument("--sac-noise", default=None, help='extra action noise of the SAC family, e.g. "ou:0.75"')
+    parser.add_argument(
+        "--td3-noise",
+        default=None,
+        help='exploration noise of the TD3 family instead of its own, e.g. "ou:0.5" (rl-zoo3\'s TD3 setting for '
+        "mountain car); with target_policy_noise=None (the authors' table) its sigma is also the target noise",
+    )
     parser.add_argument(
         "--true-homomorphism", default=None, help='JSON, e.g. \'{"state_indices": [0, 2], "action_indices": [0]}\''
     )
