@@ -6,6 +6,7 @@ losses of every update and all parameters after 1 and after ``--updates`` (10) u
 
     git clone https://github.com/facebookresearch/drqv2 /work/ref/drqv2   # any checkout; checked at c0c650b
     OMP_NUM_THREADS=1 python benchmarks/check_drqv2_reference.py --drqv2-path /work/ref/drqv2
+    python benchmarks/check_drqv2_reference.py --drqv2-path .ref/drqv2 --device cuda --output drqv2_reference_cuda.json
 
 The reference is neither a dependency nor copied here: ``drqv2.py`` and its ``utils.py`` are imported from the
 checkout (``hydra`` and ``omegaconf``, imported there but unused by the agent, are stubbed if not installed; the
@@ -14,7 +15,18 @@ checkout is not modified). Image augmentation is off on both sides (ours ``augme
 the pixel-centre grid is an integer shift up to float error), so the comparison covers the encoder, actor, critic, target critic, n-step TD
 target, clipped noise, the straight-through clamp of DrQ-v2's ``TruncatedNormal``, the optimisers and the Polyak
 update. Batches: uint8 images (B, 9, 84, 84), uniform actions, rewards N(0, 1), discount 0.99**3, no termination, one
-fresh batch per update from a fixed numpy seed; constant exploration SD 0.2, clip 0.3. CPU, fp32.
+fresh batch per update from a fixed numpy seed; constant exploration SD 0.2, clip 0.3. fp32, on the CPU by default.
+
+Device (``--device``, default ``cpu``): both agents, the batches and every check run on it (``--device cuda``: the GPU
+check, ``benchmarks/gpu/run_gpu_check.sh``); on the CPU the run is the same as without the option. On a CUDA device
+the checks run in strict fp32 and deterministic cuDNN (``cudnn.allow_tf32``, ``cuda.matmul.allow_tf32`` and
+``cudnn.benchmark`` off, ``cudnn.deterministic`` on; ``--tf32`` leaves torch's defaults): TF32 convolutions round
+the inputs to 10 mantissa bits, far beyond the tight tolerances, and so would atomically summed gradients' run-to-run
+order. The noise of both updates is drawn on the device from its generator (ours and DrQ-v2 both draw where the
+actions are), but our image shifts are drawn from torch's CPU generator on every device and DrQ-v2's
+``RandomShiftsAug`` from the device's: off the CPU the augmentation check feeds the reference the images on the CPU
+(the same shifts; ours runs on the device, its ``gather`` path), and ``--augment`` runs the reference's augmentation
+on the CPU copy of its batch (the same draws as ours; the rest of its update stays on the device).
 
 Four runs share weights, batches and seeds: ours (O); the reference as published (R: two for-loop Adams, encoder and
 critic); the reference with one fused Adam over encoder + critic (F: ours' optimiser arithmetic, a pure rounding
@@ -121,7 +133,7 @@ def make_reference(drqv2: types.ModuleType, args: argparse.Namespace) -> Any:
     agent = drqv2.DrQV2Agent(
         obs_shape=(9, 84, 84),
         action_shape=(args.action_dim,),
-        device="cpu",
+        device=args.device,
         lr=args.lr,
         feature_dim=args.feature_dim,
         hidden_dim=args.hidden_dim,
@@ -134,21 +146,28 @@ def make_reference(drqv2: types.ModuleType, args: argparse.Namespace) -> Any:
     )
     if args.augment:  # their bilinear shift rounded: the exact integer shift up to grid_sample's float error
         aug = agent.aug
-        agent.aug = lambda x: aug(x).round()
+        if th.device(args.device).type == "cpu":
+            agent.aug = lambda x: aug(x).round()
+        else:  # our shifts come from the CPU generator on every device: theirs too (see the module docstring)
+            agent.aug = lambda x: aug(x.cpu()).round().to(x.device)
     else:
         agent.aug = nn.Identity()  # augmentation off (ours: augment_images=False)
     return agent
 
 
-def check_augmentation(drqv2: types.ModuleType, seed: int = 5) -> dict[str, Any]:
-    """Ours against DrQ-v2's ``RandomShiftsAug`` on the same images and RNG state: the same shifts."""
+def check_augmentation(drqv2: types.ModuleType, seed: int = 5, device: str = "cpu") -> dict[str, Any]:
+    """
+    Ours (on ``device``) against DrQ-v2's ``RandomShiftsAug`` on the same images and RNG state: the same shifts.
+    The reference runs on the CPU: ours draws its shifts from the CPU generator on every device, DrQ-v2 from the
+    generator of the images' device.
+    """
     from sb3_hpg.common.augmentation import random_shift
 
     images = th.randint(0, 256, (64, 9, 84, 84), dtype=th.uint8)
     th.manual_seed(seed)
     reference = drqv2.RandomShiftsAug(pad=4)(images.float())
     th.manual_seed(seed)
-    ours = random_shift(images, 4).float()
+    ours = random_shift(images.to(device), 4).float().cpu()
     max_abs = float((reference - ours).abs().max())
     same = bool(th.equal(reference.round(), ours))
     return dict(max_abs_grey_levels=max_abs, same_after_rounding=same, ok=same and max_abs < 0.01)
@@ -165,14 +184,18 @@ def check_warmup(drqv2: types.ModuleType, args: argparse.Namespace, n_steps: int
     from sb3_hpg import DrQV2
 
     agent = drqv2.DrQV2Agent(
-        obs_shape=(9, 84, 84), action_shape=(args.action_dim,), device="cpu", lr=args.lr, feature_dim=args.feature_dim,
+        obs_shape=(9, 84, 84), action_shape=(args.action_dim,), device=args.device, lr=args.lr,
+        feature_dim=args.feature_dim,
         hidden_dim=64, critic_target_tau=args.tau, num_expl_steps=10**9, update_every_steps=1,
         stddev_schedule="1.0", stddev_clip=args.stddev_clip, use_tb=False,
     )  # fmt: skip
     obs = np.zeros((9, 84, 84), np.uint8)
     with th.no_grad():
         theirs = np.concatenate([agent.act(obs, step=0, eval_mode=False) for _ in range(n_steps)])
-    model = DrQV2("MlpPolicy", StatesEnv(args.action_dim), learning_starts=n_steps, buffer_size=n_steps + 1, seed=0)
+    model = DrQV2(
+        "MlpPolicy", StatesEnv(args.action_dim), learning_starts=n_steps, buffer_size=n_steps + 1, seed=0,
+        device=args.device,
+    )  # fmt: skip
     model.learn(n_steps)
     ours = model.replay_buffer.actions[:n_steps].reshape(-1)
     test = ks_2samp(ours, theirs)
@@ -276,7 +299,7 @@ def make_ours(args: argparse.Namespace) -> Any:
             net_arch=[args.hidden_dim, args.hidden_dim], features_extractor_kwargs=dict(features_dim=args.feature_dim)
         ),
         seed=0,
-        device="cpu",
+        device=args.device,
     )
 
 
@@ -364,13 +387,14 @@ def batches(args: argparse.Namespace) -> Iterator[dict[str, th.Tensor]]:
     rng = np.random.default_rng(args.batch_seed)
     shape = (args.batch_size, 9, 84, 84)
     for _ in range(args.updates):
-        yield dict(
+        batch = dict(
             obs=th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)),
             action=th.as_tensor(rng.uniform(-1, 1, (args.batch_size, args.action_dim)).astype(np.float32)),
             reward=th.as_tensor(rng.normal(size=(args.batch_size, 1)).astype(np.float32)),
             discount=th.full((args.batch_size, 1), GAMMA**N_STEPS, dtype=th.float32),
             next_obs=th.as_tensor(rng.integers(0, 256, shape, dtype=np.uint8)),
         )
+        yield {key: value.to(args.device) for key, value in batch.items()}  # on the CPU: the same tensors
 
 
 def sync_reference(model: Any, ours: dict[str, nn.Module], agent: Any, ref: dict[str, nn.Module]) -> None:
@@ -576,6 +600,10 @@ def main() -> None:
         "--noise-seed", type=int, default=1000, help="torch.manual_seed(noise_seed + k) before update k"
     )
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu", help="torch device of both agents and the batches (cpu, cuda)")
+    parser.add_argument(
+        "--tf32", action="store_true", help="on CUDA: leave TF32 and cuDNN autotuning at torch's defaults (loose)"
+    )
     parser.add_argument(
         "--augment", action="store_true", help="with DrQ-v2's augmentation on both sides (theirs rounded to integers)"
     )
@@ -589,6 +617,15 @@ def main() -> None:
     if args.speed_repeats < 0:
         parser.error("--speed-repeats must be >= 0")
     th.set_num_threads(args.threads)
+    device = th.device(args.device)
+    if device.type == "cuda":
+        if not th.cuda.is_available():
+            raise SystemExit(f"--device {args.device}: CUDA is not available (torch {th.__version__})")
+        if not args.tf32:  # strict fp32 and a deterministic order of every sum (see the module docstring)
+            th.backends.cuda.matmul.allow_tf32 = False
+            th.backends.cudnn.allow_tf32 = False
+            th.backends.cudnn.benchmark = False
+            th.backends.cudnn.deterministic = True
 
     drqv2, _ = import_reference(args.drqv2_path.resolve())
     th.manual_seed(0)
@@ -603,8 +640,11 @@ def main() -> None:
     assert not unequal, f"weights differ before the first update: {unequal}"
     layout_hooks = in_our_convolution_layout(model, ref.encoder.convnet)  # the checks in one layout (see speed)
 
-    print(f"DrQV2 (ours) vs DrQ-v2 reference: batch {args.batch_size}, |A| {args.action_dim}, {args.updates} updates")
-    augmentation = check_augmentation(drqv2)
+    print(
+        f"DrQV2 (ours) vs DrQ-v2 reference: batch {args.batch_size}, |A| {args.action_dim}, {args.updates} updates,"
+        f" device {args.device}"
+    )
+    augmentation = check_augmentation(drqv2, device=args.device)
     print(f"augmentation (same images, same RNG state): {augmentation}")
     warmup = check_warmup(drqv2, args)
     print(f"warm-up actions: {warmup}")
@@ -638,6 +678,14 @@ def main() -> None:
         ok=ok,
         machine=machine(),
     )
+    if device.type == "cuda":
+        data["cuda_backends"] = dict(
+            device_name=th.cuda.get_device_name(device),
+            matmul_allow_tf32=th.backends.cuda.matmul.allow_tf32,
+            cudnn_allow_tf32=th.backends.cudnn.allow_tf32,
+            cudnn_benchmark=th.backends.cudnn.benchmark,
+            cudnn_deterministic=th.backends.cudnn.deterministic,
+        )
     path = write_json(args.output, data)
     print(f"{'OK' if ok else 'FAIL'}: wrote {path}")
     sys.exit(0 if ok else 1)
