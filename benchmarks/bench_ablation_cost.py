@@ -41,9 +41,28 @@ AUTHORS_ARMS = {
     "hpg_td3 authors ablation": (HomomorphicTD3, {"defaults": "authors", "abstract_side": False}),
     "hpg_sac authors": (HomomorphicSAC, {"defaults": "authors"}),
     "hpg_sac authors ablation": (HomomorphicSAC, {"defaults": "authors", "abstract_side": False}),
+    "hpg_td3 states": (HomomorphicTD3, {"defaults": "states"}),
+    "hpg_sac states": (HomomorphicSAC, {"defaults": "states"}),
     "SB3 SAC": (SAC, {}),
     "SB3 TD3": (TD3, {}),
 }
+#: the ratios reported (issue 47's targets): DHPG arm -> the arm it is measured against
+RATIOS = {
+    "hpg_td3 authors": "hpg_td3 authors ablation",
+    "hpg_sac authors": "hpg_sac authors ablation",
+    "hpg_td3 states": "SB3 TD3",
+    "hpg_sac states": "SB3 SAC",
+}
+
+
+def flops_per_step(model, batch_size: int) -> float:
+    """Floating-point operations of one gradient step (the mean of 2: both phases of the delayed actor), counted by
+    ``torch.utils.flop_counter`` (matrix products and convolutions, forward and backward: the arithmetic)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        model.train(gradient_steps=2, batch_size=batch_size)
+    return counter.get_total_flops() / 2
 
 
 def main() -> None:
@@ -85,15 +104,29 @@ def main() -> None:
         for label, model in models.items():
             timings[label].append(seconds_per_step(model, args.steps, args.batch_size))
     medians = {label: statistics.median(values) for label, values in timings.items()}
+    flops = {label: flops_per_step(model, args.batch_size) for label, model in models.items()}
     print(f"seconds per gradient step, states, batch {args.batch_size}, 1 thread (median of {args.repeats}):")
     for label, value in medians.items():
         base = medians["SB3 SAC"] if "sac" in label.lower() else medians["SB3 TD3"]
-        print(f"  {label:18s} {1000 * value:7.2f} ms   {value / base:4.2f}x SB3")
+        print(
+            f"  {label:26s} {1000 * value:7.2f} ms   {value / base:4.2f}x SB3   {flops[label] / 1e9:6.3f} GFLOP"
+            f"   {flops[label] / value / 1e9:5.1f} GFLOP/s"
+        )
+    ratios = {}
+    if args.arms == "authors":
+        print("ratios (time; arithmetic: the FLOP ratio, what the time ratio would be at equal GFLOP/s):")
+        for label, against in RATIOS.items():
+            ratios[f"{label} / {against}"] = dict(
+                time=medians[label] / medians[against], arithmetic=flops[label] / flops[against]
+            )
+            print(f"  {label} / {against}: {ratios[f'{label} / {against}']}")
     if args.out:
         write_json(
             args.out,
             dict(
                 seconds_per_step=medians,
+                flops_per_step=flops,
+                ratios=ratios,
                 all_timings=timings,
                 machine=machine(),
                 args={**vars(args), "out": str(args.out)},

@@ -1,6 +1,8 @@
 """
 Fingerprints of the updates: sha256 of every policy weight after 200 env steps (136 gradient steps) of tiny models,
-fixed seed, one torch thread. A refactor that must keep an algorithm's update bit for bit keeps its fingerprint.
+fixed seed, one torch thread. A refactor that must keep an algorithm's update bit for bit keeps its fingerprint;
+``--compare`` names the cases that moved and, from the weights kept beside each file (``<stem>.weights.pt``), by how
+much (the largest |dw| and its parameter).
 
     OMP_NUM_THREADS=1 python benchmarks/update_fingerprint.py --out results/update_fingerprints_<name>.json [--only ...]
 
@@ -77,6 +79,17 @@ CASES: dict[str, Callable] = {
     "hsac_authors_cnn_aug": lambda: make_model(
         HomomorphicSAC, pixels=True, defaults="authors", augment_images=True, lifting_samples=8
     ),
+    "hsac_authors_ablation_mlp": lambda: make_model(
+        HomomorphicSAC, pixels=False, defaults="authors", lifting_samples=8, abstract_side=False
+    ),
+    "htd3_authors_mlp": lambda: make_model(HomomorphicTD3, pixels=False, defaults="authors"),
+    "htd3_authors_ablation_mlp": lambda: make_model(
+        HomomorphicTD3, pixels=False, defaults="authors", abstract_side=False
+    ),
+    "htd3_authors_cnn_aug": lambda: make_model(HomomorphicTD3, pixels=True, defaults="authors", augment_images=True),
+    # the package's state tables
+    "hsac_states_mlp": lambda: make_model(HomomorphicSAC, pixels=False, defaults="states"),
+    "htd3_states_mlp": lambda: make_model(HomomorphicTD3, pixels=False, defaults="states"),
 }
 
 
@@ -87,17 +100,34 @@ def main() -> None:
     parser.add_argument("--compare", type=Path, help="a fingerprint file to compare with")
     args = parser.parse_args()
     th.set_num_threads(1)
-    out = {}
+    out, weights = {}, {}
     for name in args.only:
         model = CASES[name]()
         model.learn(200)
         out[name] = digest(model)
+        weights[name] = {key: value.detach().cpu().float().clone() for key, value in model.policy.state_dict().items()}
         print(name, out[name], flush=True)
     args.out.write_text(json.dumps(out, indent=1))
+    th.save(weights, weights_path(args.out))  # for --compare's max |dw| (not committed: a few MB)
     if args.compare:
         reference = json.loads(args.compare.read_text())
+        reference_weights = th.load(weights_path(args.compare)) if weights_path(args.compare).exists() else {}
         for name, value in out.items():
-            print(f"{name}: {'same' if reference.get(name) == value else 'DIFFERENT'}")
+            if name not in reference:
+                print(f"{name}: not in {args.compare}")
+                continue
+            line = f"{name}: {'same' if reference[name] == value else 'DIFFERENT'}"
+            if reference[name] != value and name in reference_weights:
+                worst = max(
+                    ((weights[name][key] - ref).abs().max().item(), key) for key, ref in reference_weights[name].items()
+                )
+                line += f" (max |dw| {worst[0]:.3g} at {worst[1]})"
+            print(line)
+
+
+def weights_path(fingerprints: Path) -> Path:
+    """Where the weights behind a fingerprint file are kept (``<stem>.weights.pt`` beside it)."""
+    return fingerprints.with_name(fingerprints.stem + ".weights.pt")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ noise draws, which must not depend on the batch's layout.
 import contextlib
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch as th
 from algo_helpers import filled, grads_nonzero, make_model, zero_grads
@@ -39,8 +40,11 @@ def small(algo, pixels: bool, **kwargs):
 
 
 def q_parameters(model) -> list[th.nn.Parameter]:
+    """The parameters frozen during the actor losses: the critics' Q-networks and DHPG's homomorphism (f, g, ...)."""
     critics = [model.critic, *([model.abstract_critic] if getattr(model, "abstract_critic", None) else [])]
-    return [p for critic in critics for q in critic.q_networks for p in q.parameters()]
+    homomorphism = getattr(model, "homomorphism", None)
+    extra = [] if homomorphism is None else list(homomorphism.parameters())
+    return [p for critic in critics for q in critic.q_networks for p in q.parameters()] + extra
 
 
 @pytest.mark.parametrize("algo", ALGOS, ids=lambda a: a.__name__)
@@ -70,9 +74,47 @@ def test_actor_losses_give_the_critics_no_weight_gradient(algo) -> None:
         assert not any(p.requires_grad for p in q_parameters(model))
         losses = model._actor_losses(batch)
     assert all(p.requires_grad for p in q_parameters(model))  # restored
-    losses["actor_loss"].backward()
+    total = losses["actor_loss"] + sum(losses[key] for key in ("hpg_loss", "lifting_loss") if key in losses)
+    total.backward()
     assert all(p.grad is None for p in q_parameters(model))
     assert grads_nonzero(model.actor)
+
+
+def test_the_target_action_mean_is_computed_once_per_gradient_step() -> None:
+    """HomomorphicTD3 (authors' table: the abstract target reads mu'(s') too): one target-actor pass per step, the
+    cache dropped before the actor update, and the abstract side's logs computed from the values at hand."""
+    model = filled(make_model(HomomorphicTD3, pixels=False, defaults="authors"))
+    calls = []
+    model.actor_target.mu.register_forward_hook(lambda *_: calls.append(1))
+    model.train(gradient_steps=3, batch_size=16)
+    assert len(calls) == 3
+    assert model._next_mean_actions_cache is None and model._critic_step_q_values is None
+    logs = model.logger.name_to_value
+    assert "train/value_equivalence_error" in logs and np.isfinite(logs["train/value_equivalence_error"])
+
+
+def test_the_acting_side_of_the_lifting_loss_builds_no_graph_when_only_pi_bar_learns() -> None:
+    model = filled(make_model(HomomorphicSAC, pixels=False, defaults="authors", lifting_samples=4))
+    assert model.lift_to == "abstract"
+    batch = model._encode_batch(model._sample_batch(16))
+    losses = model._actor_losses(batch)
+    states = losses["_states"]
+    with th.no_grad():
+        abstract_states = model.homomorphism.encode_state(states)
+    captured = []
+    original = model.homomorphism.encode_action_samples
+
+    def spy(states, actions, **kwargs):
+        captured.append(original(states, actions, **kwargs))
+        return captured[-1]
+
+    model.homomorphism.encode_action_samples = spy
+    features = losses["_actor_features"]
+    mean_error, std_error, _ = model._lifting_loss_terms(states, features, abstract_states, batch.observations)
+    assert len(captured) == 1 and not captured[0].requires_grad  # g over the K acting samples: no graph
+    assert mean_error.requires_grad and std_error.requires_grad  # pi_bar's side still learns
+    (mean_error.mean() + std_error.mean()).backward()
+    assert grads_nonzero(model.abstract_actor)
 
 
 @pytest.mark.parametrize("algo", [HomomorphicTD3, HomomorphicSAC], ids=lambda a: a.__name__)

@@ -443,14 +443,18 @@ class EncodedOffPolicyMixin:
     def _critics_frozen(self) -> Iterator[None]:
         """
         The actor losses are computed in this context: the Q-networks of the critic (and of the abstract critic Q_bar)
-        take no gradient in it (``requires_grad`` off, restored after), so the actor's backward passes through them to
-        the actions without computing their weight gradients, which no actor step reads and every critic step
-        discards (``zero_grad(set_to_none=True)``). Results unchanged; the actor's backward is cheaper.
+        and DHPG's homomorphism (f, g, tau_bar, R_bar) take no gradient in it (``requires_grad`` off, restored after),
+        so the actor's backward passes through them (Q, Q_bar, g) to the actions without computing their weight
+        gradients, which no actor step reads and every critic step discards (``zero_grad(set_to_none=True)``).
+        Results unchanged; the actor's backward is cheaper.
         """
         modules = [*self.critic.q_networks]  # type: ignore[attr-defined]
         abstract_critic = getattr(self, "abstract_critic", None)
         if abstract_critic is not None:
             modules.extend(abstract_critic.q_networks)
+        homomorphism = getattr(self, "homomorphism", None)
+        if homomorphism is not None:
+            modules.append(homomorphism)
         parameters = [p for module in modules for p in module.parameters() if p.requires_grad]
         for parameter in parameters:
             parameter.requires_grad_(False)

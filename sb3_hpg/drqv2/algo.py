@@ -111,6 +111,9 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy}
     policy: DrQV2Policy
+    #: within a gradient step: (the batch, mu(s')) and the critic's Q(s, a) before its step (None between steps)
+    _next_mean_actions_cache: tuple[EncodedBatch, th.Tensor | None] | None = None
+    _critic_step_q_values: th.Tensor | None = None
 
     def __init__(
         self,
@@ -293,17 +296,23 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     def _gradient_step(self, data: HomomorphicReplayBufferSamples, logs: TrainLogs) -> None:
         self._n_updates += 1
         batch = self._encode_batch(data)
-        with record_function("drqv2/critic_losses"), self._autocast():
-            if self._critic_side_losses_first():
-                extra_loss = self._critic_side_losses(batch, None, None, logs)
-                critic_loss, q_values, next_actions = self._critic_loss(batch)
-            else:
-                critic_loss, q_values, next_actions = self._critic_loss(batch)
-                extra_loss = self._critic_side_losses(batch, next_actions, q_values, logs)
-        self._step_critics(critic_loss if extra_loss is None else critic_loss + extra_loss)
-        logs["critic_loss"].append(critic_loss.detach())
-        logs["q_value"].append(q_values[0].detach().mean())
-        self._after_critic_step(batch, logs)
+        self._next_mean_actions_cache = (batch, None)  # mu(s') is computed once in the critic phase
+        try:
+            with record_function("drqv2/critic_losses"), self._autocast():
+                if self._critic_side_losses_first():
+                    extra_loss = self._critic_side_losses(batch, None, None, logs)
+                    critic_loss, q_values, next_actions = self._critic_loss(batch)
+                else:
+                    critic_loss, q_values, next_actions = self._critic_loss(batch)
+                    extra_loss = self._critic_side_losses(batch, next_actions, q_values, logs)
+            self._step_critics(critic_loss if extra_loss is None else critic_loss + extra_loss)
+            logs["critic_loss"].append(critic_loss.detach())
+            logs["q_value"].append(q_values[0].detach().mean())
+            self._critic_step_q_values = q_values[0].detach()
+            self._after_critic_step(batch, logs)
+        finally:  # the actor steps next (mu(s') of the online actor would change); nothing kept between steps
+            self._critic_step_q_values = None
+            self._next_mean_actions_cache = None
         if self._delayed_update_due(self.policy_delay):
             with record_function("drqv2/actor_update"):
                 self._update_actor(batch, logs)
@@ -337,11 +346,22 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         return (mean + (noise * self._noise_std()).clamp(-self.target_noise_clip, self.target_noise_clip)).clamp(-1, 1)
 
     def _next_mean_actions(self, batch: EncodedBatch) -> th.Tensor:
-        """mu(s') of the target action: the online actor's (DrQ-v2) or, with ``target_actor``, the target actor's."""
+        """
+        mu(s') of the target action: the online actor's (DrQ-v2) or, with ``target_actor``, the target actor's.
+        Computed once per gradient step (the critic's target and the abstract side's read the same mu(s'): no actor is
+        stepped between them); the cache is dropped before the actor update.
+        """
+        cached = self._next_mean_actions_cache
+        if cached is not None and cached[0] is batch and cached[1] is not None:
+            return cached[1]
         if self.target_actor:
             features = self.policy.actor_target_features(batch.next_observations, batch.next_features)
-            return self.policy.actor_target_mean(features)
-        return self.policy.actor_mean(self.policy.actor_features(batch.next_observations, batch.next_features))
+            mean = self.policy.actor_target_mean(features)
+        else:
+            mean = self.policy.actor_mean(self.policy.actor_features(batch.next_observations, batch.next_features))
+        if cached is not None and cached[0] is batch:  # inside the critic phase of this batch's gradient step
+            self._next_mean_actions_cache = (batch, mean)
+        return mean
 
     def _critic_side_losses(
         self,

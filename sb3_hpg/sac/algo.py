@@ -616,16 +616,16 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         each, and the K samples of pi_bar they used (see :meth:`_lifting_loss`).
         """
         n_samples = self.lifting_samples
-        if self.lift_to == "abstract" and self.actor_target is not None:
-            features = self.policy.actor_target_features(observations, actor_features)
-            mean, log_std = actor_distribution_from_features(self.actor_target, features)
-        else:
-            mean, log_std = actor_distribution_from_features(self.actor, actor_features)
-        actions = self._sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
-        if self.lift_to == "abstract":
-            actions = actions.detach()
-        # (K, B, |A_bar|); g is not trained by this loss (no optimiser of g steps on it): no weight gradient
-        lifted = self.homomorphism.encode_action_samples(states, actions, train_parameters=False)
+        # lift_to="abstract": the acting side of the loss is a constant (only pi_bar learns): no graph for it
+        with th.set_grad_enabled(th.is_grad_enabled() and self.lift_to != "abstract"):
+            if self.lift_to == "abstract" and self.actor_target is not None:
+                features = self.policy.actor_target_features(observations, actor_features)
+                mean, log_std = actor_distribution_from_features(self.actor_target, features)
+            else:
+                mean, log_std = actor_distribution_from_features(self.actor, actor_features)
+            actions = self._sample_squashed(mean, log_std, n_samples)  # (K, B, |A|)
+            # (K, B, |A_bar|); g is not trained by this loss (no optimiser of g steps on it): no weight gradient
+            lifted = self.homomorphism.encode_action_samples(states, actions, train_parameters=False)
         abstract_mean, abstract_log_std = actor_distribution_from_features(self.abstract_actor, abstract_states)
         abstract_actions = self._sample_squashed(abstract_mean, abstract_log_std, n_samples)
         mean_error = (lifted.mean(dim=0) - abstract_actions.mean(dim=0)).pow(2)

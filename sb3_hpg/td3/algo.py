@@ -282,7 +282,9 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
     def _step_abstract_critic(self, batch: EncodedBatch, logs: TrainLogs) -> None:
         """
         ``abstract_critic_update="after"`` (the authors' ``update_abstract_critic``): the abstract critic's TD loss on
-        f(s), g(s, a) of the f and g just stepped (detached: Q_bar alone learns), its own backward and step.
+        f(s), g(s, a) of the f and g just stepped (detached: Q_bar alone learns), its own backward and step. The
+        value-equivalence error logged is between the critic's Q(s, a) and this loss's Q_bar(f(s), g(s, a)), both
+        before their steps (as HomomorphicSAC's): no extra forward pass.
         """
         with th.no_grad(), self._autocast():
             states = batch.features.detach()
@@ -295,10 +297,8 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        with th.no_grad(), self._autocast():
-            q_values = self.policy.q_values(self.critic, states, batch.actions)[0]
-            abstract_q_values = self.abstract_critic(abstract_states, abstract_actions)[0]
-        error, normalised_error = self._value_equivalence(q_values, abstract_q_values)
+        assert self._critic_step_q_values is not None, "the critic step comes first"
+        error, normalised_error = self._value_equivalence(self._critic_step_q_values, current_abstract_q[0].detach())
         logs["abstract_critic_loss"].append(loss.detach())
         logs["value_equivalence_abs_error"].append(error)
         logs["value_equivalence_error"].append(normalised_error)
