@@ -57,7 +57,7 @@ def our_saturation(model_path: Path, env_id: str, episodes: int, seed: int) -> f
 def summary(values: list[float | None]) -> str:
     present = [value for value in values if value is not None]
     if not present:
-        return "–"
+        return "-"
     return f"{np.median(present):.3g} [{min(present):.3g}, {max(present):.3g}]"
 
 
@@ -123,8 +123,8 @@ def main(argv: list[str] | None = None) -> int:
         for side in ("ours", "theirs"):
             if side in row:
                 run = row[side]
-                width = "–" if run["g_image_width"] is None else f"{run['g_image_width']:.3f}"
-                saturated = "–" if run["saturated"] is None else f"{run['saturated']:.2f}"
+                width = "-" if run["g_image_width"] is None else f"{run['g_image_width']:.3f}"
+                saturated = "-" if run["saturated"] is None else f"{run['saturated']:.2f}"
                 lines.append(f"| {row['seed']} | {side} | {run['returns']} | {saturated} | {width} |")
     out = BENCHMARKS / "results" / args.name
     out.mkdir(parents=True, exist_ok=True)
