@@ -17,6 +17,10 @@ What an algorithm's module (``benchmarks/authors_reference_<algo>.py``) uses:
 - :func:`reference_draws`: the reference's one draw that is not torch's: ``np.random.permutation`` (the lax
   bisimulation pairs) replaced by ``torch.randperm`` (ours), so that both sides take the same draws from
   ``torch.manual_seed``.
+- :class:`RoundedShift` / :func:`check_rounded_shift`: the reference's ``RandomShiftsAug`` rounded to integers, so
+  that every augmented check feeds both sides identical images (its bilinear ``grid_sample`` is our integer shift
+  only up to fp32 rounding, up to 3.7e-3 of a grey level seen, which reaches every weight downstream of the encoder),
+  and the check that the rounded shift is ours exactly, from the same draws.
 
 Tolerances (:data:`TIGHT`), as ``check_drqv2_reference.py``: one update from the same state moves every weight by
 ~lr per Adam step, insensitive to fp32 rounding of the gradients, so rounding-level differences stay ~1e-7 while a
@@ -105,10 +109,9 @@ def reference_draws() -> Iterator[None]:
     """
     While the reference updates, ``np.random.permutation(n)`` is ``torch.randperm(n)``: ours draws the lax
     bisimulation pairs from torch, theirs from numpy; with this both take the same draw of the same generator in
-    the same order (the computation is the reference's). ``RandomShiftsAug``'s shifts need nothing: its
+    the same order (the computation is the reference's). ``RandomShiftsAug``'s shifts need no replacement draw: its
     ``torch.randint(0, 2 pad + 1, (n, 1, 1, 2))`` draws the same numbers as our ``torch.randint(-pad, pad + 1, (n, 2))``
-    (plus pad) and applies them to the same axes (checked: the images agree to the bilinear rounding of its
-    ``grid_sample``, < 0.003 of 255).
+    (plus pad) and applies them to the same axes; its images are rounded (:class:`RoundedShift`).
     """
     permutation = np.random.permutation
 
@@ -122,6 +125,59 @@ def reference_draws() -> Iterator[None]:
         yield
     finally:
         np.random.permutation = permutation  # type: ignore[assignment]
+
+
+# ------------------------------------------------------------------------------------------------ augmentation
+class RoundedShift(nn.Module):
+    """
+    The reference's ``RandomShiftsAug`` (``agents/drqv2.py``, used by every augmenting agent of the checkout) with
+    its output rounded to integers. Its bilinear ``grid_sample`` on a grid at the pixel centres of the padded image is
+    an integer shift up to fp32 rounding of the grid (up to 3.7e-3 of a grey level seen on a 2-core AMD EPYC, Zen 3,
+    AVX2), ours (``sb3_hpg.common.augmentation.random_shift``) the exact shift from the same ``torch.randint`` draw:
+    rounded, both sides take identical images (:func:`check_rounded_shift`; ``tests/test_reference_rounded_shift.py``).
+    Unrounded, that difference reaches the encoder's gradient and, through the features, every weight stepped with
+    them (the action encoder, the critics, the actor), beyond :data:`TIGHT`. The draws and the computation stay the
+    reference's: only its output's rounding error is removed.
+    """
+
+    def __init__(self, aug: nn.Module) -> None:
+        super().__init__()
+        self.aug = aug
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return self.aug(x).round()
+
+
+def check_rounded_shift(aug: nn.Module, seed: int = 5, pad: int = 4) -> dict[str, Any]:
+    """
+    The reference's shift ``aug`` (unwrapped) against ours on the same images (64 x 9x84x84, uint8) and RNG state:
+    ``max_abs_grey_levels`` of the unrounded difference, ``same_after_rounding`` (:class:`RoundedShift` equals ours
+    exactly), ``same_draws`` (both leave torch's RNG in the same state: the later draws of an update stay paired).
+    """
+    from sb3_hpg.common.augmentation import random_shift
+
+    if isinstance(aug, RoundedShift):
+        aug = aug.aug
+    images = th.randint(0, 256, (64, 9, 84, 84), dtype=th.uint8, generator=th.Generator().manual_seed(seed))
+    saved = th.get_rng_state()
+    try:
+        th.manual_seed(seed)
+        theirs = aug(images.float())
+        their_state = th.get_rng_state()
+        th.manual_seed(seed)
+        ours = random_shift(images, pad).float()
+        our_state = th.get_rng_state()
+    finally:
+        th.set_rng_state(saved)
+    max_abs = float((theirs - ours).abs().max())
+    same = bool(th.equal(theirs.round(), ours))
+    same_draws = bool(th.equal(their_state, our_state))
+    return dict(
+        max_abs_grey_levels=max_abs,
+        same_after_rounding=same,
+        same_draws=same_draws,
+        ok=same and same_draws and max_abs < 0.01,
+    )
 
 
 # ------------------------------------------------------------------------------------------------ parameter pairs
@@ -230,7 +286,6 @@ def compare_pairs(
     pairs: list[Pair],
     before: dict[str, th.Tensor],
     first_step: set[str] = frozenset(),  # type: ignore[assignment]
-    loose: dict[str, dict[str, float]] | None = None,
 ) -> dict[str, Any]:
     """
     Per parameter: max |ours - ref|, the worst elementwise |d| / (atol + rtol |ref|) (``first_step_atol`` for the
@@ -238,13 +293,8 @@ def compare_pairs(
     the worst parameter of each and whether all are within the tolerance.
     """
     rows: dict[str, dict[str, float]] = {}
-    tolerances: dict[str, dict[str, float]] = {}
+    tol = TIGHT
     for pair in pairs:
-        tol = dict(TIGHT)
-        for prefix, overrides in (loose or {}).items():
-            if pair.name.startswith(prefix):
-                tol.update(overrides)
-        tolerances[pair.name] = tol
         a, b = pair.our_value().double(), pair.theirs.detach().double()
         diff = (a - b).abs()
         moved = (b - before[pair.name]).norm()
@@ -267,8 +317,7 @@ def compare_pairs(
     worst_tol = max(rows, key=lambda k: rows[k]["tol_ratio"])
     worst_upd = max(rows, key=lambda k: rows[k]["update_rel"] if rows[k]["moved"] > 0 else 0.0)
     ok = all(
-        r["tol_ratio"] <= 1.0 and (r["moved"] == 0.0 or r["update_rel"] <= tolerances[name]["update_rtol"])
-        for name, r in rows.items()
+        r["tol_ratio"] <= 1.0 and (r["moved"] == 0.0 or r["update_rel"] <= tol["update_rtol"]) for r in rows.values()
     )
     return dict(
         ok=ok,
@@ -407,15 +456,19 @@ class Case:
     loss_names: dict[str, str]
     batches: Callable[[], Iterator[dict[str, th.Tensor]]]
     settings: dict[str, Any]
-    #: parameter-name prefix -> looser tolerances (explained in the case's ``settings["loose_reason"]``)
-    loose: dict[str, dict[str, float]] | None = None
+    #: checks of the setup, each a dict with ``ok`` (e.g. ``augmentation``: :func:`check_rounded_shift`); the case
+    #: fails if one fails
+    checks: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
     """
     For each batch k: sync the reference to our state, seed, update ours, seed, update the reference (its draws
-    through :func:`reference_draws`), compare every parameter and the losses (tight). Timing of each update too.
+    through :func:`reference_draws`), compare every parameter and the losses (tight). Timing of each update too. The
+    case fails if one of its setup ``checks`` fails.
     """
+    for name, check in case.checks.items():
+        print(f"  {case.name} {name}: {'OK' if check['ok'] else 'FAIL'} {check}", flush=True)
     steps = []
     seconds = dict(ours=[], reference=[])
     for k, batch in enumerate(case.batches(), start=1):
@@ -430,7 +483,7 @@ def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
             t0 = time.perf_counter()
             theirs = case.reference_update(batch, k)
             seconds["reference"].append(time.perf_counter() - t0)
-        params = compare_pairs(case.pairs, before, first_step, case.loose)
+        params = compare_pairs(case.pairs, before, first_step)
         losses = loss_rows(ours, theirs, case.loss_names)
         ok = params["ok"] and losses_ok(losses)
         worst_loss = max((r["rel"] for r in losses.values()), default=0.0)
@@ -445,8 +498,8 @@ def run_case(case: Case, noise_seed: int) -> dict[str, Any]:
     return dict(
         name=case.name,
         settings=case.settings,
-        loose_tolerances=case.loose,
-        ok=all(step["ok"] for step in steps),
+        checks=case.checks,
+        ok=all(step["ok"] for step in steps) and all(check["ok"] for check in case.checks.values()),
         n_losses_compared=min(len(step["losses"]) for step in steps),
         worst_tol_ratio=max(step["parameters"]["worst_tol_ratio"] for step in steps),
         worst_update_rel=max(step["parameters"]["worst_update_rel"] for step in steps),

@@ -11,11 +11,11 @@ Both sides start from our weights (copied into theirs: encoder, actor (mean and 
 critic, target critic, temperature, P_hat (its mean and SD heads), R_hat, decoder), take the same batches and draw
 the same random numbers (``torch.manual_seed`` before each update). What the harness changes on their side, and why:
 
-- the augmentation: their ``RandomShiftsAug`` (``grid_sample``) equals our ``random_shift`` on the same draws up to
-  the axis order of the two offsets (theirs (x, y), ours (row, column)) and to bilinear rounding (<= 3.2e-3 of a grey
-  level, measured and recorded as ``augmentation_check``); the rounding moves floor(o / 8) of the 5-bit
-  reconstruction target across bins, so their ``aug`` is replaced by ``random_shift`` (same draws, same order: o_t,
-  then o_{t+n});
+- the augmentation: their ``RandomShiftsAug`` (``grid_sample``) equals our ``random_shift`` on the same draws, the
+  same axes, up to bilinear rounding (<= 3.7e-3 of a grey level seen), which also moves floor(o / 8) of the 5-bit
+  reconstruction target across bins; so their ``aug`` is rounded to integers (``authors_reference_common.RoundedShift``,
+  as the other augmented checks): their draws, in their order (o_t, then o_{t+n}), our images exactly (checked on the
+  same draws and recorded as ``augmentation_check``, which the check requires);
 - DBC's permutation, drawn by them from NumPy, is drawn from torch (``np.random.permutation`` replaced in their
   module only by ``torch.randperm``), as ours;
 - the model-optimiser defect (SPEC section 6): their ``transition_reward_opt.zero_grad()`` after the backward
@@ -46,6 +46,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from authors_reference_common import (
+    RoundedShift,
+    check_rounded_shift,
     config_batches,
     in_our_convolution_layout,
     loss_dicts_close,
@@ -101,19 +103,15 @@ def import_authors(path: Path, algo: str) -> types.ModuleType:
     return module
 
 
-def augmentation_check(module: types.ModuleType) -> dict[str, float]:
-    """Their RandomShiftsAug vs our random_shift on the same draws (axes swapped): the largest difference."""
-    from sb3_hpg.common.augmentation import random_shift
-
-    images = th.randint(0, 256, (16, 9, 84, 84), dtype=th.uint8, generator=th.Generator().manual_seed(0))
-    th.manual_seed(5)
-    theirs = module._RandomShiftsAug(4)(images.float())
-    th.manual_seed(5)
-    ours = random_shift(images.transpose(2, 3).contiguous(), 4).transpose(2, 3).float()
-    return dict(max_abs_grey_levels=float((theirs - ours).abs().max()))
+def augmentation_check(module: types.ModuleType) -> dict[str, Any]:
+    """Their RandomShiftsAug rounded against our random_shift on the same draws (``check_rounded_shift``)."""
+    return check_rounded_shift(module._RandomShiftsAug(4))
 
 
-def make_reference(module: types.ModuleType, algo: str, config: dict[str, Any], model: Any) -> Any:
+def make_reference(
+    module: types.ModuleType, algo: str, config: dict[str, Any], model: Any, rounded_shift: bool = True
+) -> Any:
+    """Their agent for ``config`` (``rounded_shift=False``: their augmentation as published, for the timing)."""
     originals = module.__dict__.setdefault("_originals", (module.PixelEncoder, getattr(module, "PixelDecoder", None)))
     module.PixelEncoder = originals[0]  # type: ignore[attr-defined]
     if originals[1] is not None:
@@ -140,10 +138,8 @@ def make_reference(module: types.ModuleType, algo: str, config: dict[str, Any], 
         agent = module.SACAEAgent(
             decoder_update_freq=1, decoder_latent_lambda=1e-6, decoder_weight_lambda=1e-7, **common
         )
-    if config["augment"]:
-        from sb3_hpg.common.augmentation import random_shift
-
-        agent.aug = lambda x: random_shift(x.to(th.uint8), 4).float()
+    if config["augment"] and rounded_shift:  # identical images on both sides: their bilinear shift rounded
+        agent.aug = RoundedShift(agent.aug)
     if hasattr(agent, "transition_reward_opt"):  # the defect fixed: the zero_grad() after the backward steps
         opt = agent.transition_reward_opt
         real_zero_grad = opt.zero_grad
@@ -463,7 +459,7 @@ def time_updates(
         else dict(pixels=False, augment=False, obs_shape=(7,), action_dim=6, batch_size=256)
     )
     ours = make_ours(algo, config)
-    agent = make_reference(module, algo, config, ours)
+    agent = make_reference(module, algo, config, ours, rounded_shift=False)  # their augmentation as published
     sides: dict[str, Callable[[dict[str, th.Tensor], int], Any]] = {
         "reference": lambda b, k: reference_update(agent, b, reference_step(ours, k)),
         "ours_fp32": lambda b, k: our_update(ours, b),
@@ -489,7 +485,9 @@ def run_algo(algo: str, args: argparse.Namespace) -> dict[str, Any]:
     for config in configs(algo, args.pixel_batch_size):
         print(f"{algo} {config}", flush=True)
         results["configs"].append(check_config(module, algo, config, args.updates))
-    results["ok"] = all(c["stepwise_ok"] and c["drift_ok"] for c in results["configs"])
+    results["ok"] = results["augmentation_check"]["ok"] and all(
+        c["stepwise_ok"] and c["drift_ok"] for c in results["configs"]
+    )
     if args.time_repeats > 0:
         results["seconds_per_update"] = time_updates(module, algo, args.time_batch_size, args.time_repeats)
         print(f"{algo} seconds per update: {results['seconds_per_update']}", flush=True)

@@ -10,10 +10,11 @@ take the same batches, and draw the same random numbers: ``torch.manual_seed`` b
 permutation, drawn by the reference from NumPy, is drawn from torch (``torch.randperm``) as ours does (the harness
 replaces ``np.random.permutation`` in the reference module only); the draws then come in the same order on both sides
 (the permutation, tau_bar's reward sample, the target-action noise, the abstract target noise; with augmentation the
-shifts of o_t and o_{t+n} first). Before each update the reference is put in our exact state (weights, targets, every
-Adam moment and step count), so that every update is checked from the same state (``stepwise``); the free-running
-pair (no re-sync) is reported with a sanity bound only (chaotic fp32 trajectories: ``check_drqv2_reference.py``).
-The authors' actor and targets step when ``step % 2 == 0``: their step counter starts even, as ours
+shifts of o_t and o_{t+n} first, their ``RandomShiftsAug`` rounded to integers so that both sides take identical
+images: ``authors_reference_common.RoundedShift``). Before each update the reference is put in our exact state
+(weights, targets, every Adam moment and step count), so that every update is checked from the same state
+(``stepwise``); the free-running pair (no re-sync) is reported with a sanity bound only (chaotic fp32 trajectories:
+``check_drqv2_reference.py``). The authors' actor and targets step when ``step % 2 == 0``: their step counter starts even, as ours
 (``delayed_updates_at_first_step``) steps them at updates 1, 3, ...
 """
 
@@ -32,6 +33,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from authors_reference_common import (
+    RoundedShift,
+    check_rounded_shift,
     config_batches,
     in_our_convolution_layout,
     loss_dicts_close,
@@ -104,35 +107,6 @@ def make_reference(hpg: types.ModuleType, config: dict[str, Any]) -> Any:
         use_aug=config["augment"],
         homomorphic_coef=1.0,
     )
-
-
-class RoundedShift(nn.Module):
-    """
-    The reference's ``RandomShiftsAug`` rounded to integers: its bilinear ``grid_sample`` on a grid at the pixel
-    centres is an integer shift up to float error (<= 0.004 of 255 seen); ours is the exact shift, from the same
-    ``torch.randint`` draw (checked by :func:`check_augmentation`).
-    """
-
-    def __init__(self, aug: nn.Module) -> None:
-        super().__init__()
-        self.aug = aug
-
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        return self.aug(x).round()
-
-
-def check_augmentation(agent: Any, seed: int = 5) -> dict[str, Any]:
-    """Ours against the reference's augmentation on the same images and RNG state: the same shifts."""
-    from sb3_hpg.common.augmentation import random_shift
-
-    images = th.randint(0, 256, (64, 9, 84, 84), dtype=th.uint8)
-    th.manual_seed(seed)
-    reference = agent.aug(images.float())
-    th.manual_seed(seed)
-    ours = random_shift(images, 4).float()
-    max_abs = float((reference - ours).abs().max())
-    same = bool(th.equal(reference.round(), ours))
-    return dict(max_abs=max_abs, same_after_rounding=same, ok=same and max_abs < 0.01)
 
 
 def reference_update(agent: Any, batch: dict[str, th.Tensor], k: int) -> dict[str, float]:
@@ -335,7 +309,7 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
     free, synced = make_reference(hpg, config), make_reference(hpg, config)
     augmentation = None
     if config["augment"]:
-        augmentation = check_augmentation(free)
+        augmentation = check_rounded_shift(free.aug)
         print(f"  augmentation: {augmentation}", flush=True)
         for agent in (free, synced):
             agent.aug = RoundedShift(agent.aug)

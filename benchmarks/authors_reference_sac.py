@@ -9,11 +9,15 @@ The SAC family's part of ``check_authors_reference.py``: ``--algo drq`` (``DrQ(d
   same encoder without, ``update_critic`` on the features (the encoder stepped with it), ``update_actor_and_alpha``
   on the detached features, the critic's Polyak update.
 - ``hpg_sac``: ``StochasticHPGAgent.update`` as released (``cfgs/agent/stochastichpg.yaml``: ``use_aug: false``),
-  and on pixels also with ``use_aug: true`` (``stochastichpg_aug.yaml``; ours ``augment_images=True``).
+  and on pixels also with ``use_aug: true`` (``stochastichpg_aug.yaml``; ours ``augment_images=True``), their
+  ``RandomShiftsAug`` rounded to integers (``authors_reference_common.RoundedShift``: its bilinear ``grid_sample`` is
+  our integer shift only up to fp32 rounding; checked equal to ours after rounding, from the same draws, and recorded
+  as the case's ``checks["augmentation"]``). ``drq`` has no augmented case: the authors' SAC agent does not augment
+  (their table, ours: ``augment_images=False``).
 
 Both sides take the same draws: ``torch.manual_seed`` before each update and ``authors_reference_common.reference_draws``
-(the lax bisimulation permutation, the shifts' axis order); ours follows their order of draws under the ``"authors"``
-table. CPU, fp32.
+(the lax bisimulation permutation); ours follows their order of draws under the ``"authors"`` table. CPU, fp32. Every
+case, the augmented one included, is checked at ``authors_reference_common.TIGHT``.
 """
 
 from __future__ import annotations
@@ -28,7 +32,9 @@ import torch as th
 from authors_reference_common import (
     Case,
     Pair,
+    RoundedShift,
     actor_pairs,
+    check_rounded_shift,
     copy_to_reference,
     critic_pairs,
     import_authors,
@@ -44,15 +50,6 @@ from authors_reference_common import (
 )
 
 PIXELS = (9, 84, 84)
-#: why the augmented case checks the pixel encoder at a looser tolerance
-AUG_REASON = (
-    "their RandomShiftsAug resamples with grid_sample, whose bilinear weights are one-hot only up to fp32 rounding: "
-    "the augmented images differ from our integer shift by up to 0.003 of 255 (1.2e-5 relative), so the encoder's "
-    "gradient differs at that level, and Adam's first step (lr g / (|g| + eps), a near-sign step) moves the elements "
-    "of small gradient by a rounding-dependent fraction of lr, up to a full sign flip (2 lr) at that first step: "
-    "encoder elementwise atol 2.5 lr (2.5e-4) at its first step and 0.25 lr (2.5e-5) after, weight change within "
-    "10%; every other parameter and every loss at the tight tolerance"
-)
 
 
 class SpacesEnv(gym.Env):
@@ -297,6 +294,10 @@ def hpg_sac_case(
         theirs_opts.append(agent.pixel_encoder_optimizer)
         if reference_in_our_layout:  # the checks in one convolution layout (see in_our_convolution_layout)
             in_our_convolution_layout(model, agent.pixel_encoder.convnet)
+    checks = {}
+    if use_aug:  # identical images on both sides: their bilinear shift rounded to our integer shift (RoundedShift)
+        checks["augmentation"] = check_rounded_shift(agent.aug)
+        agent.aug = RoundedShift(agent.aug)
     copy_to_reference(pairs)
 
     def reference_update(batch: dict[str, th.Tensor], k: int) -> dict[str, float]:
@@ -336,10 +337,10 @@ def hpg_sac_case(
             use_aug=use_aug,
             action_dim=action_dim,
             batch_size=args.pixel_batch_size if pixels else args.batch_size,
-            reference="agents/stochastic_hpg.py StochasticHPGAgent (hpg_update_type double)",
-            **(dict(loose_reason=AUG_REASON) if use_aug else {}),
+            reference="agents/stochastic_hpg.py StochasticHPGAgent (hpg_update_type double)"
+            + (", its RandomShiftsAug rounded to integers (RoundedShift)" if use_aug else ""),
         ),
-        loose=dict(encoder=dict(atol=2.5e-5, first_step_atol=2.5e-4, update_rtol=0.1)) if use_aug else None,
+        checks=checks,
     )
 
 
