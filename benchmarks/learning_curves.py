@@ -117,15 +117,16 @@ def algo_spec(
 
 
 #: the tokens of ``--table authors`` (on top of ``defaults="authors"``)
-AUTHORS_TOKENS = ("ablation", "true", "collapse")
+AUTHORS_TOKENS = ("ablation", "true", "collapse", "unclipped")
 
 
 def authors_spec(name: str, true_homomorphism: dict | None = None) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """
     ``--table authors``: ``hpg_td3`` / ``hpg_sac`` at ``defaults="authors"`` (the authors' released agents), with the
     table's values also given as hyper-parameters so that the zoo file's keys (the paper's table) do not replace
-    them; tokens ``ablation`` (``abstract_side=False``: for ``hpg_sac`` the authors' SAC agent, ``DrQ(defaults=
-    "authors")``), ``true`` (``--true-homomorphism``) and ``collapse`` (1-d abstract action). SB3's ``td3`` / ``sac``
+    them; tokens ``ablation`` (``abstract_side=False``, the exact ablation), ``true`` (``--true-homomorphism``),
+    ``collapse`` (1-d abstract action) and, for ``hpg_td3``, ``unclipped`` (``store_unclipped_actions=True``: the
+    replay keeps the exploration action unclipped, as the authors' deterministic agent). SB3's ``td3`` / ``sac``
     keep their own settings (:data:`STATES_TABLES` with :data:`STATES_SHARED`).
     """
     if name in ("td3", "sac"):
@@ -147,6 +148,8 @@ def authors_spec(name: str, true_homomorphism: dict | None = None) -> tuple[str,
             params["abstract_side"] = False
         elif token == "collapse":
             policy_kwargs["abstract_action_dim"] = 1
+        elif token == "unclipped" and family == "hpg_td3":  # the replay keeps mu(s) + noise unclipped (theirs)
+            params["store_unclipped_actions"] = True
         elif token == "true":
             if true_homomorphism is None:
                 raise ValueError("the 'true' token needs --true-homomorphism")

@@ -249,3 +249,34 @@ if __name__ == "__main__" and "--record" in sys.argv:
     PIN.parent.mkdir(exist_ok=True)
     PIN.write_text(json.dumps({case: fingerprint(case) for case in CASES}, indent=1))
     print(f"wrote {PIN}")
+
+
+@pytest.mark.parametrize("unclipped", [False, True])
+def test_store_unclipped_actions_keeps_the_drawn_action_in_the_replay_only(unclipped: bool) -> None:
+    """The env always receives the clipped action; the replay keeps mu(s) + noise as drawn only with the option."""
+    env = gym.make("Pendulum-v1")  # action box [-2, 2]: the env's actions are unscaled, the replay's scaled
+    seen: list[np.ndarray] = []
+    step = env.unwrapped.step
+    env.unwrapped.step = lambda action: (seen.append(np.asarray(action)), step(action))[1]
+    model = HomomorphicTD3(
+        "MlpPolicy",
+        env,
+        defaults="authors",
+        store_unclipped_actions=unclipped,
+        learning_starts=20,
+        exploration_noise_initial=1.0,
+        exploration_noise_final=1.0,
+        batch_size=8,
+        buffer_size=200,
+        policy_kwargs=dict(net_arch=[16], homomorphism_net_arch=[16]),
+        seed=0,
+    )
+    model.learn(120)
+    stored = model.replay_buffer.actions[: model.replay_buffer.size()].reshape(-1)
+    assert np.abs(np.concatenate(seen)).max() <= 2.0  # the env's actions inside its box either way
+    assert np.abs(stored[:20]).max() <= 1.0  # uniform warm-up actions
+    after = np.abs(stored[20:])
+    if unclipped:
+        assert after.max() > 1.0 and (after > 1.0).mean() > 0.1  # SD 1 noise: many components outside
+    else:
+        assert after.max() <= 1.0

@@ -97,6 +97,11 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
     :param delayed_updates_at_first_step: ``False`` (SB3): the actor and the targets are updated at gradient steps
         ``policy_delay``, 2 ``policy_delay``, ...; ``True`` (the authors: ``step % 2 == 0`` from an even first step):
         at steps 1, 1 + ``policy_delay``, ... (and likewise for ``target_update_interval``)
+    :param store_unclipped_actions: ``False`` (SB3, default): the replay stores the exploration action clipped to
+        [-1, 1], as the env receives it; ``True`` (DrQ-v2's and the authors' deterministic agents, whose replay keeps
+        ``mu(s) + noise`` as drawn): the env still receives the clipped action, the replay the unclipped one, so the
+        critic also learns Q at actions outside the box (where the env acts as on the box's edge). Warm-up actions
+        are in the box either way
     :param mixed_precision: ``None`` (fp32) or ``"bf16"`` (forward passes under bf16 autocast; needs bf16 hardware)
     :param check_finite: stop with a ``NonFiniteError`` naming the first non-finite reward, observation or action
         of the env (at the env step) and the first non-finite loss (at the gradient step); ``False``: train on
@@ -146,6 +151,7 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         actor_loss_noise: bool = True,
         uniform_warmup: bool = True,
         delayed_updates_at_first_step: bool = False,
+        store_unclipped_actions: bool = False,
         mixed_precision: str | None = None,
         check_finite: bool = True,
         stats_window_size: int = 100,
@@ -166,6 +172,7 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
             ("actor_loss_noise", actor_loss_noise),
             ("uniform_warmup", uniform_warmup),
             ("delayed_updates_at_first_step", delayed_updates_at_first_step),
+            ("store_unclipped_actions", store_unclipped_actions),
             ("target_encoder", target_encoder),
         ]:
             if not isinstance(value, (bool, np.bool_)):
@@ -174,6 +181,7 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         self.actor_loss_noise = bool(actor_loss_noise)
         self.uniform_warmup = bool(uniform_warmup)
         self.delayed_updates_at_first_step = bool(delayed_updates_at_first_step)
+        self.store_unclipped_actions = bool(store_unclipped_actions)
         super().__init__(
             policy,
             env,
@@ -245,13 +253,22 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         SB3's, except during the warm-up with ``uniform_warmup=True`` (DrQ-v2, the authors): uniform random actions
         with no noise added (SB3 adds the exploration noise to its uniform sample and clips, which at SD 1 puts ~45%
         of the components at the bounds). The noise is still called once per step, so that its schedule counts the
-        warm-up steps as DrQ-v2's does.
+        warm-up steps as DrQ-v2's does. After the warm-up with ``store_unclipped_actions``: the env's action clipped,
+        the replay's not.
         """
         if self.uniform_warmup and self.num_timesteps < learning_starts:
             if action_noise is not None:
                 action_noise()
             return super()._sample_action(learning_starts, None, n_envs)
-        return super()._sample_action(learning_starts, action_noise, n_envs)
+        if not self.store_unclipped_actions or self.num_timesteps < learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # store_unclipped_actions: SB3's draw, with the clip applied to the env's action only
+        assert self._last_obs is not None, "self._last_obs was not set"
+        unscaled_action, _ = self.predict(self._last_obs, deterministic=False)
+        buffer_action = self.policy.scale_action(unscaled_action)
+        if action_noise is not None:
+            buffer_action = buffer_action + action_noise()
+        return self.policy.unscale_action(np.clip(buffer_action, -1, 1)), buffer_action
 
     def _reads_one_step_next_features(self) -> bool:
         return False  # DrQ-v2's losses read o_t and o_{t+n} only
