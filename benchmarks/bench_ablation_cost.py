@@ -89,7 +89,8 @@ def main() -> None:
             batch_size=args.batch_size,
             buffer_size=fill + 10,
             learning_starts=fill + 1,
-            policy_kwargs=dict(net_arch=[256, 256]),
+            # --arms authors: every arm at its own networks (the authors' table's, SB3's TD3 [400, 300], ...)
+            **({} if args.arms == "authors" else dict(policy_kwargs=dict(net_arch=[256, 256]))),
             seed=0,
             **shared,
             **extra,
