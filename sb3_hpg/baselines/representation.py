@@ -8,6 +8,7 @@ learns from both, the model the loss trains (``policy.representation``) from it 
 features detached. :class:`RepresentationSACPolicy` is the matching DrQ policy.
 """
 
+import inspect
 from typing import Any, ClassVar
 
 import torch as th
@@ -22,7 +23,7 @@ from sb3_hpg.common.latent_models import (
     LatentModel,
     LatentModelLosses,
 )
-from sb3_hpg.common.off_policy import EncodedBatch
+from sb3_hpg.common.off_policy import EncodedBatch, check_keyword_arguments
 from sb3_hpg.common.torch_layers import StateEncoder
 from sb3_hpg.common.type_aliases import HomomorphicReplayBufferSamples, TrainLogs
 from sb3_hpg.drq.algo import DrQ, SoftTarget
@@ -180,6 +181,7 @@ class RepresentationSAC(DrQ):
         ent_coef_learning_rate: float | Schedule | None = 0.1,
         **kwargs: Any,
     ) -> None:
+        check_keyword_arguments(type(self).__name__, kwargs, inspect.signature(DrQ.__init__).parameters)
         super().__init__(
             policy,
             env,

@@ -37,7 +37,9 @@ class LinearNormalActionNoise(ActionNoise):
         self._initial_sigma = np.broadcast_to(np.asarray(initial_sigma, dtype=np.float64), self._mu.shape).copy()
         self._final_sigma = np.broadcast_to(np.asarray(final_sigma, dtype=np.float64), self._mu.shape).copy()
         if np.any(self._initial_sigma < 0) or np.any(self._final_sigma < 0):
-            raise ValueError("The noise standard deviations must be >= 0")
+            raise ValueError(
+                f"initial_sigma and final_sigma (the noise's SDs) must be >= 0, got {initial_sigma!r} and {final_sigma!r}"
+            )
         self._schedule_steps = int(schedule_steps)
         self._dtype = dtype
         self.n_calls = 0

@@ -9,7 +9,8 @@ import pathlib
 import warnings
 import zipfile
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from difflib import get_close_matches
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -69,6 +70,49 @@ def saved_algorithm(path: str | pathlib.Path | io.BufferedIOBase) -> tuple[str |
             policy_name = None
     algorithm = data.get("saved_algorithm")
     return (algorithm if isinstance(algorithm, str) else None), policy_name
+
+
+def check_keyword_arguments(algorithm: str, kwargs: dict[str, Any], accepted: Iterable[str]) -> None:
+    """
+    Raise a ``TypeError`` naming ``algorithm`` (not the base class the keywords travel on to) for the first keyword
+    argument not in ``accepted``, with the closest accepted names and, where the name is another of this package's
+    algorithms' arguments, which.
+    """
+    accepted = set(accepted)
+    unknown = sorted(set(kwargs) - accepted)
+    if not unknown:
+        return
+    name = unknown[0]
+    own = _package_algorithm_arguments().get(algorithm, set())
+    known = accepted | own | {field.name for field in dataclasses.fields(AbstractSideOptions)}
+    close = get_close_matches(name, sorted(known), 3)
+    hints = [f"did you mean {' or '.join(map(repr, close))}?"] if close else []
+    others = [other for other, names in _package_algorithm_arguments().items() if name in names and other != algorithm]
+    if others:
+        hints.append(f"{name!r} is an argument of {', '.join(others)}")
+    raise TypeError(
+        f"{algorithm}() got an unexpected keyword argument {name!r}" + (f"; {'; '.join(hints)}" if hints else "")
+    )
+
+
+def _package_algorithm_arguments() -> dict[str, set[str]]:
+    """The constructor arguments of this package's algorithms (their own and their base classes')."""
+    import inspect
+
+    import sb3_hpg
+
+    arguments = {}
+    for name in sb3_hpg.__all__:
+        algorithm = getattr(sb3_hpg, name)
+        if isinstance(algorithm, type) and issubclass(algorithm, EncodedOffPolicyMixin):
+            arguments[name] = {
+                parameter
+                for klass in algorithm.__mro__
+                if "__init__" in vars(klass)
+                for parameter in inspect.signature(klass.__init__).parameters
+                if parameter not in ("self", "kwargs", "args")
+            }
+    return arguments
 
 
 def check_interval(name: str, value: Any) -> int:
@@ -287,6 +331,11 @@ class EncodedOffPolicyMixin:
         self.mixed_precision = mixed_precision
         if int(n_steps) != n_steps or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1 (1 gives plain TD targets), got {n_steps}")
+        learning_starts = self.learning_starts  # type: ignore[attr-defined]
+        if isinstance(learning_starts, bool) or int(learning_starts) != learning_starts or learning_starts < 0:
+            raise ValueError(
+                f"learning_starts must be an integer >= 0 (env steps before the first update), got {learning_starts!r}"
+            )
         if batch_size < 2:
             raise ValueError(f"batch_size must be >= 2, got {batch_size}")
         if not 0.0 <= tau <= 1.0:
@@ -348,6 +397,28 @@ class EncodedOffPolicyMixin:
         self.policy_kwargs = {**user_policy_kwargs, **self._algorithm_policy_kwargs()}
         try:
             self._setup_sb3_model()
+        except TypeError as error:
+            unexpected = "unexpected keyword argument" in str(error)
+            policy_class = getattr(self, "policy_class", None)
+            if not unexpected or not isinstance(policy_class, type):
+                raise
+            import inspect
+
+            accepted = {
+                parameter
+                for klass in policy_class.__mro__
+                if "__init__" in vars(klass)
+                for parameter in inspect.signature(klass.__init__).parameters
+                if parameter not in ("self", "kwargs", "args", "observation_space", "action_space", "lr_schedule")
+            }
+            unknown = sorted(set(self.policy_kwargs) - accepted)
+            if not unknown:
+                raise
+            close = get_close_matches(unknown[0], accepted, 3)
+            raise TypeError(
+                f"policy_kwargs of {type(self).__name__}: {policy_class.__name__} has no argument {unknown[0]!r}"
+                + (f"; did you mean {' or '.join(map(repr, close))}?" if close else "")
+            ) from None
         finally:
             self.n_steps = n_steps
             self.policy_kwargs = user_policy_kwargs

@@ -163,6 +163,12 @@ class DrQV2(EncodedOffPolicyMixin, TD3):
         _init_setup_model: bool = True,
     ) -> None:
         env = self._check_env_spaces(env, verbose, type(self).__name__)
+        for name, value in (
+            ("exploration_noise_initial", exploration_noise_initial),
+            ("exploration_noise_final", exploration_noise_final),
+        ):
+            if not value >= 0:
+                raise ValueError(f"{name} (an SD of the exploration noise) must be >= 0, got {value!r}")
         policy_delay = check_interval("policy_delay", policy_delay)
         self.target_update_interval = check_interval("target_update_interval", target_update_interval)
         if (target_policy_noise is not None and target_policy_noise < 0) or target_noise_clip < 0:

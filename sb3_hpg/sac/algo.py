@@ -1,5 +1,6 @@
 """HomomorphicSAC: stochastic Deep Homomorphic Policy Gradient (DHPG) with policy lifting, on DrQ (SAC)."""
 
+import inspect
 from typing import Any, ClassVar
 
 import torch as th
@@ -9,7 +10,13 @@ from stable_baselines3.sac.policies import Actor
 from torch.profiler import record_function
 
 from sb3_hpg.common.homomorphism import HomomorphismLosses, fraction_outside_image, gradient_norm_ratio
-from sb3_hpg.common.off_policy import AbstractSideOptions, CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
+from sb3_hpg.common.off_policy import (
+    AbstractSideOptions,
+    CriticLosses,
+    EncodedBatch,
+    HomomorphicOffPolicyMixin,
+    check_keyword_arguments,
+)
 from sb3_hpg.common.type_aliases import TrainLogs
 from sb3_hpg.drq.algo import DrQ, SoftTarget, check_ent_coef
 from sb3_hpg.sac.policies import (
@@ -316,6 +323,7 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
                 "with single_critic=True it is the actual critic (use abstract_critic_update='joint')."
             )
         init_setup_model = kwargs.pop("_init_setup_model", True)
+        check_keyword_arguments(type(self).__name__, kwargs, inspect.signature(DrQ.__init__).parameters)
         # the algorithm's own options first: DrQ's __init__ checks them against policy_kwargs
         self.abstract_ent_coef = abstract_ent_coef
         self.abstract_target_entropy = abstract_target_entropy

@@ -1,5 +1,6 @@
 """HomomorphicTD3: deterministic Deep Homomorphic Policy Gradient (DHPG) on DrQV2 (TD3 family)."""
 
+import inspect
 from typing import Any, ClassVar
 
 import torch as th
@@ -8,7 +9,13 @@ from stable_baselines3.common.type_aliases import GymEnv
 from torch.profiler import record_function
 
 from sb3_hpg.common.homomorphism import gradient_norm_ratio
-from sb3_hpg.common.off_policy import AbstractSideOptions, CriticLosses, EncodedBatch, HomomorphicOffPolicyMixin
+from sb3_hpg.common.off_policy import (
+    AbstractSideOptions,
+    CriticLosses,
+    EncodedBatch,
+    HomomorphicOffPolicyMixin,
+    check_keyword_arguments,
+)
 from sb3_hpg.common.type_aliases import TrainLogs
 from sb3_hpg.drqv2.algo import DrQV2
 from sb3_hpg.td3.policies import CnnPolicy, HomomorphicTD3Policy, MlpPolicy
@@ -196,6 +203,7 @@ class HomomorphicTD3(HomomorphicOffPolicyMixin, DrQV2):
                 "authors' separate step) use abstract_target_noise='abstract'"
             )
         init_setup_model = kwargs.pop("_init_setup_model", True)
+        check_keyword_arguments(type(self).__name__, kwargs, inspect.signature(DrQV2.__init__).parameters)
         self.hpg_update = hpg_update
         self._init_homomorphic(options, kwargs.get("batch_size", 256))
         self._pending_diagnostics = False  # the actor-side diagnostics wait for the next actor update
