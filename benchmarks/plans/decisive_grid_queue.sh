@@ -13,11 +13,13 @@ export MUJOCO_GL=egl OMP_NUM_THREADS=1
 HPG_PATH=${HPG_PATH:-/work/ref/hpg}
 mkdir -p benchmarks/runs
 LC="python benchmarks/learning_curves.py --table authors --steps 20000 --eval-freq 2000 --eval-episodes 10 --workers 1"
-slot_a() {
-    $LC --env DMC-cartpole-swingup-v0 --algos hpg_td3_ablation hpg_td3 hpg_sac_ablation --seeds 900 901 902 903 \
+slot_a() {  # the ablations first (they choose the settings), then our DHPG on the pilot seeds (item 0)
+    $LC --env DMC-cartpole-swingup-v0 --algos hpg_td3_ablation hpg_sac_ablation --seeds 900 901 902 903 \
         --name pilot_cartpole_authors
     $LC --env MountainCar3D-v0 --algos hpg_td3_ablation hpg_sac_ablation --td3-noise ou:0.5 --sac-noise ou:0.5 \
         --seeds 900 901 902 903 --name pilot_mc3d_authors_ou05
+    $LC --env DMC-cartpole-swingup-v0 --algos hpg_td3_ablation hpg_td3 hpg_sac_ablation --seeds 900 901 902 903 \
+        --name pilot_cartpole_authors
 }
 slot_b() {
     python benchmarks/authors_runs.py --hpg-path "$HPG_PATH" --agent hpg --env DMC-cartpole-swingup-v0 \
