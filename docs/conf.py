@@ -40,7 +40,8 @@ autodoc_default_options = {"show-inheritance": True}
 
 html_theme = "sphinx_rtd_theme"
 html_theme_options = {"navigation_depth": 3, "collapse_navigation": False}
-html_static_path: list[str] = []
+html_static_path: list[str] = ["_static"]
+html_css_files: list[str] = ["hpg.css"]  # the option tables wrap their text (the theme keeps cells on one line)
 html_title = f"sb3_hpg {release}"
 
 # The docstrings write the action dimension as |A| and |A_bar|: render those as text, not as substitutions.

@@ -16,6 +16,7 @@ from it:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import inspect
 import json
@@ -87,6 +88,46 @@ def _escape_cell(text: str) -> str:
     return text.replace("|", "\\|") if text else "(no description)"
 
 
+@functools.cache
+def _auto_model(cls: type) -> Any:
+    """A model of ``cls`` with ``defaults="auto"`` on a state task (not set up: no networks are built); ``None`` for
+    an algorithm without state observations (SACAE)."""
+    import gymnasium as gym
+
+    if "MlpPolicy" not in getattr(cls, "policy_aliases", {}):
+        return None
+    return cls("MlpPolicy", gym.make("Pendulum-v1"), _init_setup_model=False)
+
+
+def _table_default(cls: type, tables: dict[str, dict[str, Any]], name: str, signature_default: str) -> str:
+    """
+    The default cell: what ``defaults="auto"`` gives (its table's value on images and on vectors, or the signature's
+    default where that table does not set the option), then every table's value that differs from it.
+    """
+    if not any(name in values for values in tables.values()):
+        return signature_default
+    images, vectors = getattr(cls, "auto_default_tables", ("paper", "states"))
+    if signature_default == "``None``":  # resolved in __init__: what a model built with defaults="auto" holds
+        resolved = getattr(_auto_model(cls), name, None)
+        signature_default = signature_default if resolved is None else f"``{resolved!r}``"
+
+    def value_in(table: str) -> str:
+        values = tables.get(table, {})
+        return f"``{values[name]!r}``" if name in values else signature_default
+
+    auto = (
+        value_in(images)
+        if value_in(images) == value_in(vectors)
+        else f"images {value_in(images)}, vectors {value_in(vectors)}"
+    )
+    others = [
+        f"``{table}``: {value_in(table)}"
+        for table in tables
+        if value_in(table) not in (value_in(images), value_in(vectors))
+    ]
+    return f"``auto``: {auto}" + (f"; {'; '.join(others)}" if others else "")
+
+
 def algorithm_options(cls: type) -> list[tuple[str, str, str, str]]:
     """Rows (option, default, description, documented by) of every constructor option of ``cls``."""
     from sb3_hpg.common.off_policy import AbstractSideOptions, HomomorphicOffPolicyMixin
@@ -103,10 +144,7 @@ def algorithm_options(cls: type) -> list[tuple[str, str, str, str]]:
             ):
                 continue
             seen.add(name)
-            default = _format_default(parameter.default)
-            in_tables = [f"{table}: ``{values[name]!r}``" for table, values in tables.items() if name in values]
-            if in_tables:
-                default = "from ``defaults``: " + "; ".join(in_tables)
+            default = _table_default(cls, tables, name, _format_default(parameter.default))
             text, source = _doc_of(name, classes)
             rows.append((name, default, text, source))
     if issubclass(cls, HomomorphicOffPolicyMixin):
