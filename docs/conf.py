@@ -49,3 +49,8 @@ rst_prolog = """
 .. |A| unicode:: U+007C U+0041 U+007C
 .. |A_bar| unicode:: U+007C U+0041 U+0305 U+007C
 """
+
+# the cost figures quoted by the pages, computed from benchmarks/results (one source: docs/_ext/figures.py)
+from figures import rst_substitutions  # noqa: E402
+
+rst_epilog = rst_substitutions()

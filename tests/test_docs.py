@@ -108,6 +108,22 @@ def test_readme_is_short_and_holds_the_two_commands() -> None:
         assert command in text, f"README.md lacks the command {command!r}"
 
 
+def test_cost_figures_come_from_one_source() -> None:
+    """The README quotes the figures of docs/_ext/figures.py (computed from benchmarks/results); the Sphinx pages use
+    its substitutions, so no page keeps a hand-written copy of them."""
+    sys.path.insert(0, str(ROOT / "docs" / "_ext"))
+    try:
+        import figures
+    finally:
+        sys.path.remove(str(ROOT / "docs" / "_ext"))
+    text = README.read_text()
+    for quote in figures.readme_quotes():
+        assert quote in text, f"README.md does not quote {quote!r} (docs/_ext/figures.py)"
+    for page in sorted((ROOT / "docs").rglob("*.rst")):
+        for stale in ("1.19 frames/s", "~230 h", "~45 hours", "16--18 hours"):
+            assert stale not in page.read_text(), f"{page.relative_to(ROOT)} keeps a hand-written figure {stale!r}"
+
+
 def test_every_lab_notebook_section_has_a_status() -> None:
     """benchmarks/RESULTS.md: a summary first, and under every ``##`` heading a current / superseded mark."""
     lines = (ROOT / "benchmarks" / "RESULTS.md").read_text().splitlines()
