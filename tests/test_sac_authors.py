@@ -70,8 +70,75 @@ def test_drq_tables() -> None:
     assert (policy.log_std_squash, policy.log_std_bounds, policy.weight_init) == ("tanh", (-10.0, 2.0), "orthogonal")
     assert policy.net_arch == [32, 32]  # the user's policy_kwargs win over the table's
     assert authors.augment_images is False
+    assert authors.delayed_updates_at_first_step and policy.joint_orthogonal_head
+    assert not default.delayed_updates_at_first_step and not default.policy.joint_orthogonal_head
     # a given argument wins over the table
     assert small_drq(defaults="authors", critic_loss_scale=0.5, target_actor=True).actor_target is not None
+    assert not small_drq(defaults="authors", delayed_updates_at_first_step=False).delayed_updates_at_first_step
+
+
+def test_delayed_updates_at_first_step_steps_the_temperature_at_the_first_update() -> None:
+    """The authors' phase (their first update at step 2000, ``step % 2 == 0``): actor, alpha and target at update 1."""
+    for first, stepped in ((True, [1, 3, 5]), (False, [2, 4, 6])):
+        model = small_drq(defaults="authors", delayed_updates_at_first_step=first, learning_starts=64)
+        model.learn(64)
+        seen = []
+        for update in range(1, 7):
+            before = model.log_ent_coef.detach().clone(), model.policy.critic_target.qf0[0].weight.detach().clone()
+            model.train(gradient_steps=1, batch_size=16)
+            assert model._n_updates == update
+            moved = not th.equal(before[0], model.log_ent_coef.detach())
+            assert moved == (not th.equal(before[1], model.policy.critic_target.qf0[0].weight))  # target alike
+            if moved:
+                seen.append(update)
+        assert seen == stepped, (first, seen)
+
+
+class ThreeActionsEnv(gym.Env):
+    """5-d states, 3-d actions (the heads' structure needs |A| > 1); never stepped."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(5, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(5, np.float32), 0.0, False, False, {}
+
+
+@pytest.mark.parametrize("algo", [DrQ, HomomorphicSAC])
+def test_joint_orthogonal_head(algo, tmp_path) -> None:
+    """The authors' actor head: mean and log-SD rows one orthogonal matrix (theirs ``Linear(256, 2|A|)``)."""
+
+    def build(**policy_kwargs):
+        extra = dict(lifting_samples=8) if algo is HomomorphicSAC else {}
+        policy_kwargs = dict(net_arch=[32, 32], **policy_kwargs)
+        return algo("MlpPolicy", ThreeActionsEnv(), defaults="authors", seed=0, policy_kwargs=policy_kwargs, **extra)
+
+    def heads(actor) -> th.Tensor:
+        return th.cat([actor.mu.weight, actor.log_std.weight]).detach().double()
+
+    joint, separate = build(), build(joint_orthogonal_head=False)
+    actors = ["actor"] if algo is DrQ else ["actor", "abstract_actor"]
+    for name in actors:
+        w, v = heads(getattr(joint.policy, name)), heads(getattr(separate.policy, name))
+        n = getattr(joint.policy, name).mu.out_features
+        assert th.allclose(w @ w.T, th.eye(2 * n, dtype=w.dtype), atol=1e-5)  # every row against every other
+        assert th.allclose(v[:n] @ v[:n].T, th.eye(n, dtype=v.dtype), atol=1e-5)  # separate: each head alone
+        assert (v[:n] @ v[n:].T).abs().max() > 1e-3
+        # the mean layer takes the same draws (equal up to the QR's rounding); log SD is orthogonalised against it
+        assert th.allclose(w[:n], v[:n], atol=1e-6)
+        assert float(getattr(joint.policy, name).log_std.bias.detach().abs().max()) == 0.0
+    # the layers built after the heads take the same draws either way
+    for key, value in joint.policy.critic.state_dict().items():
+        assert th.equal(value, separate.policy.critic.state_dict()[key]), key
+    joint.save(tmp_path / "model")
+    loaded = type(joint).load(tmp_path / "model")
+    assert loaded.policy.joint_orthogonal_head and loaded.delayed_updates_at_first_step
+    with pytest.raises(ValueError, match="joint_orthogonal_head"):
+        small_drq(policy_kwargs=dict(joint_orthogonal_head=True))  # weight_init="default"
 
 
 @pytest.mark.parametrize(
@@ -88,6 +155,8 @@ def test_drq_tables() -> None:
         (dict(policy_kwargs=dict(log_std_squash="sigmoid")), "log_std_squash"),
         (dict(policy_kwargs=dict(log_std_bounds=(2, -10))), "log_std_bounds"),
         (dict(policy_kwargs=dict(weight_init="xavier")), "weight_init"),
+        (dict(policy_kwargs=dict(joint_orthogonal_head=1)), "joint_orthogonal_head"),
+        (dict(delayed_updates_at_first_step="yes"), "delayed_updates_at_first_step"),
     ],
 )
 def test_drq_bad_options(kwargs, option) -> None:
@@ -195,6 +264,8 @@ def test_authors_update_fingerprints(case: str) -> None:
         ("hsac_authors_mlp", dict(temperature_loss="log_alpha")),
         ("drq_authors_mlp", dict(temperature_loss="log_alpha")),
         ("hsac_authors_cnn_aug", dict(critic_loss_scale=0.5)),  # the encoder's mix of TD and model losses
+        ("hsac_authors_mlp", dict(delayed_updates_at_first_step=False)),  # SB3's phase of the delayed updates
+        ("drq_authors_mlp", dict(delayed_updates_at_first_step=False)),
     ],
 )
 def test_pin_detects_a_flipped_option(case: str, flip: dict) -> None:

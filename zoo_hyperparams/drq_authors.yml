@@ -6,10 +6,10 @@
 # Each entry sets only what the table does not: the budget (their task configs: 1.1M frames = 550k agent steps at
 # action repeat 2; 3D Mountain Car and the Rotate Suite: the package's budgets), the policy, and their per-task
 # overrides (walker: n-step 1, batch 512; quadruped run: replay 1e5). The table: lr 1e-4, batch 256, replay 1e6,
-# 2000 uniform random steps (no noise), 3-step returns, tau 0.01, actor and targets every 2nd update, initial
-# temperature 0.01 (lr 0.1, alpha-form loss, Adam betas (0.5, 0.999)), no target actor, the TD loss sum_j mse,
-# tanh log-SD in [-10, 2], orthogonal init, [256, 256], no target encoder, no augmentation (`-params
-# augment_images:True` for DrQ's random shift).
+# 2000 uniform random steps (no noise), 3-step returns, tau 0.01, actor and targets every 2nd update from the
+# first, initial temperature 0.01 (lr 0.1, alpha-form loss, Adam betas (0.5, 0.999)), no target actor, the TD loss
+# sum_j mse, tanh log-SD in [-10, 2], orthogonal init (the actor's mean and log-SD layers one orthogonal matrix),
+# [256, 256], no target encoder, no augmentation (`-params augment_images:True` for DrQ's random shift).
 
 DMC-cartpole-balance-pixels-v0:
   n_timesteps: 550000

@@ -6,13 +6,14 @@
 # action repeat 2; 3D Mountain Car and the Rotate Suite have no config of theirs here: the package's budgets), the
 # policy, and their per-task overrides (walker: n-step 1, batch 512; quadruped run: replay 1e5). The table:
 # lr 1e-4, batch 256, replay 1e6, 2000 uniform random steps (no noise), 3-step returns, tau 0.01, actors and targets
-# every 2nd update, initial temperature 0.01 (lr 0.1, alpha-form loss, Adam defaults), a Polyak target actor (TD
-# target and lifting samples), the lifting loss at weight 100 averaged over |A_bar| with K = 100, moving pi_bar only
-# (their released default: the acting policy is SAC plus auxiliary losses, a defect of their code; `-params
-# lift_to:"'both'"` gives the paper's algorithm 1), pi_bar stepped after alpha, the abstract critic as its own step,
-# their lax distance, sigmoid SD of tau_bar, n-step model targets weighted by gamma^n, tanh log-SD in [-10, 2],
-# orthogonal init, 50-d abstract state, |A|-d abstract action, [256, 256] everywhere, no target encoder, no
-# augmentation (stochastichpg.yaml's use_aug: false; `-params augment_images:True` gives stochastichpg_aug.yaml).
+# every 2nd update from the first, initial temperature 0.01 (lr 0.1, alpha-form loss, Adam defaults), a Polyak
+# target actor (TD target and lifting samples), the lifting loss at weight 100 averaged over |A_bar| with K = 100,
+# moving pi_bar only (their released default: the acting policy is SAC plus auxiliary losses, a defect of their code;
+# `-params lift_to:"'both'"` gives the paper's algorithm 1), pi_bar stepped after alpha, the abstract critic as its
+# own step, their lax distance, sigmoid SD of tau_bar, n-step model targets weighted by gamma^n, tanh log-SD in
+# [-10, 2], orthogonal init (each actor's mean and log-SD layers one orthogonal matrix), 50-d abstract state, |A|-d
+# abstract action, [256, 256] everywhere, no target encoder, no augmentation (stochastichpg.yaml's use_aug: false;
+# `-params augment_images:True` gives stochastichpg_aug.yaml).
 
 DMC-cartpole-balance-pixels-v0:
   n_timesteps: 550000

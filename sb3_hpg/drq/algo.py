@@ -58,6 +58,7 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "temperature_loss": "log_alpha",
         "ent_coef_betas": (0.9, 0.999),
         "target_encoder": True,
+        "delayed_updates_at_first_step": False,
     },
     "authors": {
         "learning_rate": 1e-4,
@@ -73,11 +74,13 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "temperature_loss": "alpha",
         "ent_coef_betas": (0.5, 0.999),
         "target_encoder": False,
+        "delayed_updates_at_first_step": True,
         "policy_kwargs": {
             "net_arch": [256, 256],
             "log_std_squash": "tanh",
             "log_std_bounds": (-10.0, 2.0),
             "weight_init": "orthogonal",
+            "joint_orthogonal_head": True,
         },
     },
 }
@@ -94,9 +97,19 @@ def check_ent_coef_betas(value: Any) -> tuple[float, float]:
     return beta1, beta2
 
 
-def check_drq_options(target_actor: Any, critic_loss_scale: Any, temperature_loss: Any, target_encoder: Any) -> None:
+def check_drq_options(
+    target_actor: Any,
+    critic_loss_scale: Any,
+    temperature_loss: Any,
+    target_encoder: Any,
+    delayed_updates_at_first_step: Any = False,
+) -> None:
     """Validate DrQ's switches (bad values raise a ``ValueError`` naming the option and its allowed values)."""
-    for name, value in (("target_actor", target_actor), ("target_encoder", target_encoder)):
+    for name, value in (
+        ("target_actor", target_actor),
+        ("target_encoder", target_encoder),
+        ("delayed_updates_at_first_step", delayed_updates_at_first_step),
+    ):
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be True or False, got {value!r}")
     if (
@@ -156,10 +169,13 @@ class DrQ(EncodedOffPolicyMixin, SAC):
     tau 0.01, ``critic_loss_scale=1`` (``sum_j mse``), ``temperature_loss="alpha"`` with ``ent_coef_betas=(0.5, 0.999)``,
     ``target_encoder=False``, no augmentation (their SAC reads states; on pixels this is their encoder path of
     ``agents/stochastic_hpg.py`` with ``use_aug: false``), ``policy_kwargs`` ``net_arch=[256, 256]``,
-    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"``. Their SAC agent has no
-    target actor (their stochastic DHPG has one: ``HomomorphicSAC(defaults="authors")`` sets ``target_actor=True``
-    and ``ent_coef_betas=(0.9, 0.999)``, their ``stochastic_hpg.py``'s Adam defaults). Not reproduced: the phase of
-    the actor update (theirs on even environment steps from the first update, ours on every 2nd gradient step).
+    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"`` with
+    ``joint_orthogonal_head=True`` (their actor's last layer is one orthogonal ``Linear(256, 2 |A|)``), and
+    ``delayed_updates_at_first_step=True`` (their training calls the update from step 2000 on, ``num_seed_frames``
+    4000 over ``action_repeat`` 2, and steps the actor, the temperature and the target when ``step % 2 == 0``: at
+    the first update, then every 2nd). Their SAC agent has no target actor (their stochastic DHPG has one:
+    ``HomomorphicSAC(defaults="authors")`` sets ``target_actor=True`` and ``ent_coef_betas=(0.9, 0.999)``, their
+    ``stochastic_hpg.py``'s Adam defaults).
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -184,6 +200,10 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         ``learning_rate``)
     :param target_update_interval: the targets are Polyak-averaged every this many gradient steps
     :param policy_delay: the actor and the temperature are updated every this many gradient steps
+    :param delayed_updates_at_first_step: ``False`` (SB3's schedule): the actor and temperature at gradient steps
+        ``policy_delay``, 2 ``policy_delay``, ..., the targets likewise every ``target_update_interval``; ``True`` (the
+        authors': ``step % 2 == 0`` from their even first step 2000): at steps 1, 1 + ``policy_delay``, ... (and
+        1, 1 + ``target_update_interval``, ...); ``None``: the table's (``"drq"``: ``False``, ``"authors"``: ``True``)
     :param target_entropy: target entropy (``"auto"``: -|A|)
     :param target_augmentations: K, the TD target is the mean of the targets of K augmentations of o' (images only;
         default: 2 with augmentation, as DrQ, else 1)
@@ -250,6 +270,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         ent_coef_learning_rate: float | Schedule | None = None,
         target_update_interval: int = 2,
         policy_delay: int = 2,
+        delayed_updates_at_first_step: bool | None = None,
         target_entropy: str | float = "auto",
         target_augmentations: int | None = None,
         q_augmentations: int | None = None,
@@ -291,6 +312,7 @@ class DrQ(EncodedOffPolicyMixin, SAC):
             temperature_loss=temperature_loss,
             ent_coef_betas=ent_coef_betas,
             target_encoder=target_encoder,
+            delayed_updates_at_first_step=delayed_updates_at_first_step,
         )
         resolved = {key: table[key] if value is None else value for key, value in given.items()}
         learning_rate, buffer_size = resolved["learning_rate"], resolved["buffer_size"]
@@ -302,9 +324,14 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         if "defaults" not in self.__dict__:  # a subclass with its own tables has set its own
             self.defaults = defaults
         check_drq_options(
-            resolved["target_actor"], resolved["critic_loss_scale"], resolved["temperature_loss"], target_encoder
+            resolved["target_actor"],
+            resolved["critic_loss_scale"],
+            resolved["temperature_loss"],
+            target_encoder,
+            resolved["delayed_updates_at_first_step"],
         )
         self.target_actor = resolved["target_actor"]
+        self.delayed_updates_at_first_step = resolved["delayed_updates_at_first_step"]
         self.critic_loss_scale = float(resolved["critic_loss_scale"])
         self.temperature_loss = resolved["temperature_loss"]
         self.ent_coef_betas = check_ent_coef_betas(resolved["ent_coef_betas"])
@@ -432,12 +459,19 @@ class DrQ(EncodedOffPolicyMixin, SAC):
         logs["critic_loss"].append(critic_loss.detach())
         logs["q_value"].append(q_values[0].detach().mean())
         self._after_critic_step(batch, logs)
-        if self._n_updates % self.policy_delay == 0:
+        if self._delayed_update_due(self.policy_delay):
             with record_function("drq/actor_update"):
                 self._update_actors(batch, logs)
-        if self._n_updates % self.target_update_interval == 0:
+        if self._delayed_update_due(self.target_update_interval):
             self._polyak_update_targets()
             polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+    def _delayed_update_due(self, interval: int) -> bool:
+        """Whether this gradient step updates the actor and temperature / the targets, every ``interval`` steps: at
+        steps interval, 2 interval, ... (SB3) or, with ``delayed_updates_at_first_step``, at steps 1, 1 + interval,
+        ... (the authors'). A model saved before the option existed loads with ``False``, the schedule it ran."""
+        offset = 1 if getattr(self, "delayed_updates_at_first_step", False) else 0
+        return (self._n_updates - offset) % interval == 0
 
     def _critic_loss(
         self, batch: EncodedBatch, data: HomomorphicReplayBufferSamples | None = None

@@ -41,6 +41,39 @@ def actor_distribution_from_features(actor: Actor, features: th.Tensor) -> tuple
     return mean, squash_log_std(log_std, squash, getattr(actor, "log_std_bounds", (LOG_STD_MIN, LOG_STD_MAX)))
 
 
+def orthogonal_actor_init(actor: Actor, joint_head: bool = False) -> None:
+    """
+    The authors' ``utils.weight_init`` on an SB3 SAC actor: every Linear layer orthogonal (gain 1), zero biases.
+
+    :param joint_head: ``False``: the mean and log-SD layers are each orthogonal on their own (the rows of each are
+        orthonormal, those of one against the other's are not: inner products up to ~0.15 at |A| = 6, width 256);
+        ``True``: they are initialised as one orthogonal ``(2 |A|, H)`` matrix split in its rows (the mean's first), as
+        the authors' ``StochasticActor``, whose last layer is one ``Linear(H, 2 |A|)`` made orthogonal and then chunked
+        into mean and log-SD (``models/core.py`` :144--153): all 2 |A| rows mutually orthonormal (for H >= 2 |A|).
+        Either way the layers take the same random draws (one normal sample of 2 |A| H numbers, or two of |A| H), so
+        the layers initialised after them are the same.
+    """
+    heads = [actor.mu, actor.log_std]
+    if joint_head and not all(isinstance(head, nn.Linear) for head in heads):
+        raise ValueError("joint_orthogonal_head needs linear mean and log-SD layers (no gSDE)")
+    actor.latent_pi.apply(orthogonal_init)
+    if not joint_head:
+        actor.mu.apply(orthogonal_init)
+        actor.log_std.apply(orthogonal_init)
+        return
+    with th.no_grad():
+        weight = th.empty(
+            sum(head.out_features for head in heads),
+            actor.mu.in_features,
+            dtype=actor.mu.weight.dtype,
+            device=actor.mu.weight.device,
+        )
+        nn.init.orthogonal_(weight)
+        for head, rows in zip(heads, weight.split([head.out_features for head in heads], dim=0), strict=True):
+            head.weight.copy_(rows)
+            nn.init.zeros_(head.bias)
+
+
 class DrQActor(Actor):
     """
     SB3's SAC ``Actor`` with a choice of how its log-SD is bounded, in training and when acting.
@@ -128,6 +161,10 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
     :param weight_init: ``"default"`` (PyTorch's initialisation of SB3's actor and critic) or ``"orthogonal"`` (the
         authors' ``utils.weight_init``: orthogonal weights and zero biases for every Linear layer of the actor(s) and
         critic; the pixel encoder is orthogonal either way)
+    :param joint_orthogonal_head: with ``weight_init="orthogonal"``: ``False`` (default) each actor's mean and log-SD
+        layers are orthogonal each on its own; ``True`` (the authors' ``StochasticActor``, set by the
+        ``defaults="authors"`` tables of DrQ and HomomorphicSAC) they are one orthogonal matrix split in its rows
+        (:func:`orthogonal_actor_init`), for every actor of the policy (the abstract actor too)
     :param target_actor: a Polyak-averaged copy of the actor, ``actor_target`` (averaged with the critic target),
         built only when ``True`` (set by the algorithm)
     """
@@ -158,6 +195,7 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
         log_std_squash: str = "clamp",
         log_std_bounds: tuple[float, float] = (LOG_STD_MIN, LOG_STD_MAX),
         weight_init: str = "default",
+        joint_orthogonal_head: bool = False,
         target_actor: bool = False,
     ) -> None:
         self.log_std_bounds = check_log_std_options(log_std_squash, log_std_bounds)
@@ -165,6 +203,14 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
         self.weight_init = weight_init
+        if not isinstance(joint_orthogonal_head, bool):
+            raise ValueError(f"joint_orthogonal_head must be True or False, got {joint_orthogonal_head!r}")
+        if joint_orthogonal_head and weight_init != "orthogonal":
+            raise ValueError(
+                f"joint_orthogonal_head=True initialises the actors' heads orthogonally: it needs "
+                f"weight_init='orthogonal', got weight_init={weight_init!r}"
+            )
+        self.joint_orthogonal_head = joint_orthogonal_head
         if not isinstance(target_actor, bool):
             raise ValueError(f"target_actor must be True or False, got {target_actor!r}")
         self.target_actor = target_actor
@@ -206,7 +252,8 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
     def _build(self, lr_schedule: Schedule) -> None:
         self._build_sac_actor_critic(lr_schedule)
         if self.weight_init == "orthogonal":
-            for module in (self.actor.latent_pi, self.actor.mu, self.actor.log_std, *self.critic.q_networks):
+            orthogonal_actor_init(self.actor, self.joint_orthogonal_head)
+            for module in self.critic.q_networks:
                 module.apply(orthogonal_init)
             self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_target: DrQActor | None = None
@@ -233,6 +280,7 @@ class DrQPolicy(EncodedPolicyMixin, SACPolicy):
             "log_std_squash": self.log_std_squash,
             "log_std_bounds": self.log_std_bounds,
             "weight_init": self.weight_init,
+            "joint_orthogonal_head": self.joint_orthogonal_head,
             "target_actor": self.target_actor,
         }
 

@@ -84,6 +84,7 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
         "lax_distance": "authors",
         "model_targets": "n_step",
         "lax_transition_weight": "discount",
+        "delayed_updates_at_first_step": True,
         "policy_kwargs": {
             "net_arch": [256, 256],
             "homomorphism_net_arch": [256, 256],
@@ -91,6 +92,7 @@ DEFAULT_TABLES: dict[str, dict[str, Any]] = {
             "log_std_squash": "tanh",
             "log_std_bounds": (-10.0, 2.0),
             "weight_init": "orthogonal",
+            "joint_orthogonal_head": True,
             "transition_sigma": "sigmoid",
         },
     },
@@ -169,15 +171,16 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
     ``temperature_loss="alpha"`` (Adam betas (0.9, 0.999), their Adam defaults), ``target_encoder=False``,
     ``augment_images=False`` (their default yaml; ``stochastichpg_aug.yaml`` sets ``use_aug: true``: pass
     ``augment_images=True``), ``abstract_critic_update="after"``, ``detach_abstract_critic_inputs=True``,
-    ``lax_distance="authors"``, ``model_targets="n_step"``, ``lax_transition_weight="discount"``, and ``policy_kwargs``
-    ``net_arch=[256, 256]``, ``homomorphism_net_arch=[256, 256]``, ``abstract_state_dim=50``,
-    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"``,
+    ``lax_distance="authors"``, ``model_targets="n_step"``, ``lax_transition_weight="discount"``,
+    ``delayed_updates_at_first_step=True`` (their training calls the update from step 2000 on and steps both actors,
+    the temperature and the targets when ``step % 2 == 0``: at the first update, then every 2nd), and
+    ``policy_kwargs`` ``net_arch=[256, 256]``, ``homomorphism_net_arch=[256, 256]``, ``abstract_state_dim=50``,
+    ``log_std_squash="tanh"``, ``log_std_bounds=(-10, 2)``, ``weight_init="orthogonal"`` with
+    ``joint_orthogonal_head=True`` (each actor's last layer one orthogonal ``Linear(256, 2 |A|)``, as theirs),
     ``transition_sigma="sigmoid"``. Under this table the random draws follow their order (the homomorphism losses
     before the TD target, the K lifting samples batch-major), so that a reference run takes the same draws.
     ``abstract_side=False`` with it is ``DrQ(defaults="authors", target_actor=True, ent_coef_betas=(0.9, 0.999))``
-    bit for bit (their SAC agent, ``DrQ``'s ``"authors"``, has no target actor and Adam beta1 0.5 for alpha). Not
-    reproduced: the phase of the actor update (theirs on even environment steps from the first update, ours on
-    every 2nd gradient step).
+    bit for bit (their SAC agent, ``DrQ``'s ``"authors"``, has no target actor and Adam beta1 0.5 for alpha).
 
     :param policy: The policy model to use (``MlpPolicy`` for states, ``CnnPolicy`` for pixels)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -222,7 +225,8 @@ class HomomorphicSAC(HomomorphicOffPolicyMixin, DrQ):
         not with ``single_critic``), ``lax_distance``, ``model_targets``) and the arguments of :class:`~sb3_hpg.DrQ` (``tau``,
         ``gamma``, ``train_freq``, ``gradient_steps``, ``target_actor``, ``critic_loss_scale``, ``temperature_loss``,
         ``ent_coef_betas`` (the abstract temperature's too), ``target_encoder``, ``policy_delay`` (both actors, the lifting loss and the
-        temperatures), ``target_update_interval`` (these three: the table's when not given), ``target_entropy``, ``augment_images``, ``augmentation_pad``,
+        temperatures), ``target_update_interval`` (these three: the table's when not given),
+        ``delayed_updates_at_first_step``, ``target_entropy``, ``augment_images``, ``augmentation_pad``,
         ``mixed_precision``, ``policy_kwargs`` (``abstract_state_dim``, ``abstract_action_dim``, ...), ``verbose``,
         ``seed``, ``device``, ...)
     """

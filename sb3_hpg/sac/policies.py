@@ -11,8 +11,14 @@ from stable_baselines3.sac.policies import Actor
 from torch import nn
 
 from sb3_hpg.common.policies import HomomorphicPolicyMixin
-from sb3_hpg.common.torch_layers import DrQv2Encoder, orthogonal_init
-from sb3_hpg.drq.policies import DrQActor, DrQPolicy, actor_distribution_from_features, sample_squashed
+from sb3_hpg.common.torch_layers import DrQv2Encoder
+from sb3_hpg.drq.policies import (
+    DrQActor,
+    DrQPolicy,
+    actor_distribution_from_features,
+    orthogonal_actor_init,
+    sample_squashed,
+)
 
 __all__ = ["CnnPolicy", "HomomorphicSACPolicy", "MlpPolicy", "actor_distribution_from_features", "sample_squashed"]
 
@@ -47,7 +53,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
         abstract networks orthogonal with zero biases)
     :param kwargs: the arguments of :class:`~sb3_hpg.drq.policies.DrQPolicy` (``net_arch``, ``activation_fn``,
         ``features_extractor_class``, ``share_features_extractor``, ``log_std_squash`` and ``log_std_bounds`` (of both
-        actors), ``target_actor``, ...)
+        actors), ``joint_orthogonal_head`` (of both actors), ``target_actor``, ...)
     """
 
     algorithm_name = "HomomorphicSAC"
@@ -117,7 +123,7 @@ class HomomorphicSACPolicy(HomomorphicPolicyMixin, DrQPolicy):
         )
         self.abstract_actor = DrQActor(**abstract_actor_kwargs, **self.actor_squash_kwargs()).to(self.device)
         if self.weight_init == "orthogonal":
-            self.abstract_actor.apply(orthogonal_init)
+            orthogonal_actor_init(self.abstract_actor, self.joint_orthogonal_head)
         self.abstract_actor_target = copy.deepcopy(self.abstract_actor)
         self.abstract_actor.optimizer = self._make_optimizer(list(self.abstract_actor.parameters()), lr_schedule)
         self.abstract_actor_target.set_training_mode(False)
