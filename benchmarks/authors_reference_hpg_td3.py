@@ -13,9 +13,20 @@ replaces ``np.random.permutation`` in the reference module only); the draws then
 shifts of o_t and o_{t+n} first, their ``RandomShiftsAug`` rounded to integers so that both sides take identical
 images: ``authors_reference_common.RoundedShift``). Before each update the reference is put in our exact state
 (weights, targets, every Adam moment and step count), so that every update is checked from the same state
-(``stepwise``); the free-running pair (no re-sync) is reported with a sanity bound only (chaotic fp32 trajectories:
-``check_drqv2_reference.py``). The authors' actor and targets step when ``step % 2 == 0``: their step counter starts even, as ours
-(``delayed_updates_at_first_step``) steps them at updates 1, 3, ...
+(``stepwise``); the free-running pair of every configuration (no re-sync, the stepwise check's 10 batches) is
+reported with a sanity bound only (``drift``: chaotic fp32 trajectories, ``check_drqv2_reference.py``). The state
+configurations also run ``--free-updates`` (20) free updates against the reference's own rounding drift
+(``free_running``: per compared group, ours' median |dw| within ``FREE["factor"]`` times the largest of its
+rounding-only copies', fused Adam and one-ulp perturbations; max |dw| reported beside it; a copy with a 1% larger
+learning rate must fail it: ``authors_reference_common``'s docstring). The authors' actor and targets step when
+``step % 2 == 0``: update k is their training's step 2000 + k - 1 (``AUTHORS_FIRST_STEP``; even at k = 1, 3, ...),
+as ours (``delayed_updates_at_first_step``) steps them at updates 1, 3, ...
+
+Terminal rows (``terminal``, states, |A| 1 and 6): 25% of each batch's rows end in a termination; ours reads them as
+such (no bootstrap), theirs is fed discount 0 there (their ``r + discount Q'`` with dm_env's discount at a
+termination; their wrapper stores 1, so their training bootstraps: noted as ``their_stored_discount``). Gated: what
+the terminal rows reach through the TD target (the critic, its target, the reward model, the critic loss); reported
+only: what the homomorphism losses treat differently by design (:data:`TERMINAL_BY_DESIGN`).
 """
 
 from __future__ import annotations
@@ -33,13 +44,21 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from authors_reference_common import (
+    AUTHORS_FIRST_STEP,
+    FREE,
+    FREE_COPIES,
     RoundedShift,
     check_rounded_shift,
     config_batches,
+    difference_statistics,
     in_our_convolution_layout,
     loss_dicts_close,
+    perturb_copies,
+    reference_batch,
+    report_free_running,
     samples,
     seconds_per_update,
+    with_terminal_rows,
 )
 from torch import nn
 
@@ -52,6 +71,17 @@ TIGHT: dict[str, float] = dict(atol=1e-6, rtol=1e-5, update_rtol=1e-2, loss_atol
 DRIFT: dict[str, float] = dict(update_rtol=0.2, loss_atol=1e-2, loss_rtol=5e-2)
 SD, CLIP, LR, TAU = 0.2, 0.3, 1e-4, 0.01
 LOSSES = ("critic_loss", "abstract_critic_loss", "actor_loss")
+#: the terminal configurations: what ours and theirs (fed discount 0 at the terminal rows) treat differently by design,
+#: reported and not gated. The lax bisimulation target's W2 weight is ours gamma^n and theirs the 0 discount at a
+#: terminal row, our transition NLL leaves terminal rows out where theirs averages over every row: f, g and tau_bar
+#: differ, and with them (the stepped f and g) the abstract critic and, through the actor loss's abstract term
+#: (``hpg_update_type: double_add``), the actor, with their targets and losses.
+TERMINAL_BY_DESIGN: dict[str, str] = {
+    **dict.fromkeys(("f", "g", "tau_bar.trunk", "tau_bar.heads"), "the lax W2 weight and the masked NLL"),
+    **dict.fromkeys(("abstract_critic", "abstract_critic_target"), "reads the stepped f and g"),
+    **dict.fromkeys(("actor", "actor_target"), "the actor loss's abstract term reads g and Q_bar"),
+    **dict.fromkeys(("abstract_critic_loss", "actor_loss"), "losses of the parameters above"),
+}
 
 
 # ------------------------------------------------------------------------------------------------ the reference
@@ -109,9 +139,10 @@ def make_reference(hpg: types.ModuleType, config: dict[str, Any]) -> Any:
     )
 
 
-def reference_update(agent: Any, batch: dict[str, th.Tensor], k: int) -> dict[str, float]:
-    item = (batch["obs"], batch["action"], batch["reward"], batch["discount"], batch["next_obs"], batch["discount"])
-    metrics = agent.update(iter([item]), step=2000 + k - 1)  # even at k = 1, 3, ...: actor and targets
+def reference_update(agent: Any, batch: dict[str, th.Tensor], k: int, stored: bool = False) -> dict[str, float]:
+    """Their update at step 2000 + k - 1 (even at k = 1, 3, ...: actor and targets); the discount 0 at terminal rows
+    (``stored``: as their wrapper stores a termination, gamma^n)."""
+    metrics = agent.update(reference_batch(batch, stored), step=AUTHORS_FIRST_STEP + k - 1)
     out = dict(critic_loss=metrics["critic_loss"], abstract_critic_loss=metrics["abs_critic_loss"])
     if "actor_loss" in metrics:
         out["actor_loss"] = metrics["actor_loss"]
@@ -303,10 +334,65 @@ def compare(
     return out
 
 
-def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) -> dict[str, Any]:
-    """Stepwise (same state) and free-running comparisons of one configuration."""
+def reference_parameters(model: Any, agent: Any) -> list[th.Tensor]:
+    """Every compared parameter of the reference (targets included)."""
+    return [p for _, theirs in pairs(model, agent).values() for p in theirs] + tau_heads(model, agent)[1]
+
+
+def free_running_config(
+    hpg: types.ModuleType, config: dict[str, Any], updates: int, noise_seed: int = 1000, batch_seed: int = 1
+) -> dict[str, Any]:
+    """
+    ``updates`` updates of ours and of the reference from our initial state with no re-sync, against the reference's
+    drift from its copies (``authors_reference_common.perturb_copies``: fused Adam, one ulp, two seeds; and the 1%
+    learning-rate copy the criterion must flag), every compared weight (``flat_groups``).
+    """
+    model = make_ours(config)
+    references = {label: make_reference(hpg, config) for label in ("reference", *FREE_COPIES)}
+    for agent in references.values():
+        sync(model, agent)
+    reference = references.pop("reference")
+    perturb_copies(
+        {
+            label: (reference_parameters(model, agent), reference_optimizers(agent))
+            for label, agent in references.items()
+        }
+    )
+
+    def statistics(a: Any, b: Any | None = None) -> dict[str, Any]:
+        """ours against ``a`` (``b`` None) or ``a``'s parameters against ``b``'s, every flattened group."""
+        groups = flat_groups(model, a)
+        if b is None:
+            return difference_statistics(list(groups), [g[0] for g in groups.values()], [g[1] for g in groups.values()])
+        other = flat_groups(model, b)
+        return difference_statistics(list(groups), [g[1] for g in groups.values()], [other[n][1] for n in groups])
+
+    trajectory = []
+    for k, batch in enumerate(config_batches(config, updates, seed=batch_seed), start=1):
+        th.manual_seed(noise_seed + k)
+        our_update(model, batch)
+        for agent in (reference, *references.values()):
+            th.manual_seed(noise_seed + k)
+            reference_update(agent, batch, k)
+        ours, fused = statistics(reference), statistics(references["fused_adam"], reference)
+        trajectory.append(
+            dict(
+                update=k,
+                ours_max_abs=ours["max_abs"],
+                ours_median_abs=ours["median_abs"],
+                fused_max_abs=fused["max_abs"],
+            )
+        )
+    drift = {label: statistics(agent, reference) for label, agent in references.items()}
+    name = f"hpg_td3_states_a{config['action_dim']}"
+    return report_free_running(name, updates, statistics(reference), drift, trajectory)
+
+
+def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int, terminal: bool = False) -> dict[str, Any]:
+    """Stepwise (same state) and free-running comparisons of one configuration (``terminal``: 25% terminal rows)."""
     model = make_ours(config)
     free, synced = make_reference(hpg, config), make_reference(hpg, config)
+    by_design = TERMINAL_BY_DESIGN if terminal else {}
     augmentation = None
     if config["augment"]:
         augmentation = check_rounded_shift(free.aug)
@@ -319,9 +405,16 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
     sync(model, free)
     stepwise, drift = [], []
     seconds = dict(ours=0.0, reference=0.0)
-    for k, batch in enumerate(config_batches(config, updates, seed=1), start=1):
+    batches = config_batches(config, updates, seed=1)
+    note = None
+    for k, batch in enumerate(with_terminal_rows(batches, seed=2) if terminal else batches, start=1):
         sync(model, synced)
         before = flat_groups(model, synced)
+        if terminal and k == 1:  # their update on the discount their wrapper stores (1 at a termination: gamma^n)
+            stored = make_reference(hpg, config)
+            sync(model, stored)
+            th.manual_seed(1000 + k)
+            note = dict(critic_loss_theirs_as_stored=reference_update(stored, batch, k, stored=True)["critic_loss"])
         losses: dict[str, dict[str, float]] = {}
         updates_: list[tuple[str, Callable[[dict[str, th.Tensor], int], dict[str, float]]]] = [
             ("ours", lambda b, _: our_update(model, b)),
@@ -335,24 +428,47 @@ def check_config(hpg: types.ModuleType, config: dict[str, Any], updates: int) ->
             if name != "free":
                 seconds["ours" if name == "ours" else "reference"] += time.perf_counter() - start
         params = compare(model, synced, before)
-        ok = loss_dicts_close(losses["ours"], losses["synced"], TIGHT["loss_atol"], TIGHT["loss_rtol"]) and all(
-            p["frac_beyond"] <= TIGHT["frac_beyond"] and p["update_rel"] <= TIGHT["update_rtol"]
-            for p in params.values()
+        gated = {name: row for name, row in params.items() if name not in by_design}
+
+        def kept(values: dict[str, float]) -> dict[str, float]:
+            return {name: value for name, value in values.items() if name not in by_design}
+
+        ok = loss_dicts_close(
+            kept(losses["ours"]), kept(losses["synced"]), TIGHT["loss_atol"], TIGHT["loss_rtol"]
+        ) and all(
+            p["frac_beyond"] <= TIGHT["frac_beyond"] and p["update_rel"] <= TIGHT["update_rtol"] for p in gated.values()
         )
         stepwise.append(dict(update=k, losses_ours=losses["ours"], losses_ref=losses["synced"], params=params, ok=ok))
         drift.append(dict(update=k, losses_ours=losses["ours"], losses_ref=losses["free"]))
-        worst = max(params.items(), key=lambda item: item[1]["tol_ratio"])
-        print(
+        worst = max(gated.items(), key=lambda item: item[1]["tol_ratio"])
+        line = (
             f"  update {k:2d}: "
             + ", ".join(f"{n} {losses['ours'][n]:.7g}/{losses['synced'][n]:.7g}" for n in losses["synced"])
-            + f"; same state {'OK' if ok else 'FAIL'} (worst {worst[0]} tol_ratio {worst[1]['tol_ratio']:.2e})",
-            flush=True,
+            + f"; same state {'OK' if ok else 'FAIL'} (worst {worst[0]} tol_ratio {worst[1]['tol_ratio']:.2e})"
         )
+        if by_design:
+            reported = max(
+                ((name, row) for name, row in params.items() if name in by_design), key=lambda i: i[1]["update_rel"]
+            )
+            line += f"; reported only: worst update_rel {reported[1]['update_rel']:.2e} at {reported[0]}"
+        print(line, flush=True)
     drift_ok = all(
         loss_dicts_close(r["losses_ours"], r["losses_ref"], DRIFT["loss_atol"], DRIFT["loss_rtol"]) for r in drift
     )
+    if note is not None:
+        note["critic_loss_ours"] = stepwise[0]["losses_ours"]["critic_loss"]
+        note["critic_loss_theirs_discount_0"] = stepwise[0]["losses_ref"]["critic_loss"]
+        print(
+            f"  their stored discount: first update's critic loss ours {note['critic_loss_ours']:.7g}, theirs fed"
+            f" discount 0 at the terminal rows {note['critic_loss_theirs_discount_0']:.7g}, theirs on the discount"
+            f" their wrapper stores (gamma^n: bootstrapping) {note['critic_loss_theirs_as_stored']:.7g}",
+            flush=True,
+        )
     return dict(
         config={k: (list(v) if isinstance(v, tuple) else v) for k, v in config.items()},
+        terminal_rows=terminal,
+        reported_only=by_design,
+        their_stored_discount=note,
         augmentation=augmentation,
         stepwise=stepwise,
         stepwise_ok=all(s["ok"] for s in stepwise) and (augmentation is None or augmentation["ok"]),
@@ -405,13 +521,27 @@ def time_updates(
     return {name: seconds_per_update(values) for name, values in times.items()}
 
 
+def state_configs() -> list[dict[str, Any]]:
+    return [c for c in configs(0) if not c["pixels"]]
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     hpg = import_authors(Path(args.hpg_path))
-    results: dict[str, Any] = dict(configs=[])
+    results: dict[str, Any] = dict(configs=[], free_running=[])
     for config in configs(args.pixel_batch_size):
         print(f"hpg_td3 {config}", flush=True)
         results["configs"].append(check_config(hpg, config, args.updates))
-    results["ok"] = all(c["stepwise_ok"] and c["drift_ok"] for c in results["configs"])
+    for config in state_configs():
+        print(f"hpg_td3 {config}, 25% terminal rows (theirs: discount 0 there)", flush=True)
+        results["configs"].append(check_config(hpg, config, args.updates, terminal=True))
+    free_updates = getattr(args, "free_updates", FREE["updates"])
+    if free_updates > 0:
+        for config in state_configs():
+            print(f"hpg_td3 {config}: {free_updates} free-running updates, no re-sync", flush=True)
+            results["free_running"].append(free_running_config(hpg, config, free_updates))
+    results["ok"] = all(c["stepwise_ok"] and c["drift_ok"] for c in results["configs"]) and all(
+        f["ok"] for f in results["free_running"]
+    )
     if args.time_repeats > 0:
         results["seconds_per_update"] = time_updates(hpg, args.time_batch_size, args.time_repeats)
         print(f"hpg_td3 seconds per update: {results['seconds_per_update']}", flush=True)
@@ -431,6 +561,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--hpg-path", required=True)
     parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--free-updates", type=int, default=int(FREE["updates"]))
     parser.add_argument("--pixel-batch-size", type=int, default=64)
     parser.add_argument("--time-batch-size", type=int, default=256)
     parser.add_argument("--time-repeats", type=int, default=3)

@@ -11,12 +11,26 @@ reference as published, in turn in this process with the same threads, fp32 and 
 ``--speed-repeats`` timed updates per pixel pair, at least ``--state-speed-repeats`` (300) per state pair, each
 figure the median of two-update means (``authors_reference_common.seconds_per_update``: the delayed actor).
 
+Beside the stepwise updates (``authors_reference_common``'s docstring has the details): the reference runs at their
+training's step numbering (update k is their step 2000 + k - 1: their actor, temperature and targets step at the first
+update); a free-running comparison per state case (``--free-updates`` (20) updates with no re-sync: per parameter,
+ours' median |dw| from the reference within ``FREE["factor"]`` (10) times the reference's drift from rounding-only
+copies of itself, fused Adam and one-ulp perturbations, max |dw| reported beside it, and the criterion must flag a
+copy with a 1% larger learning rate);
+terminal cases (states, 25% of the rows terminal: ours does not bootstrap there, theirs is fed discount 0 there, as
+their ``r + discount V`` would with dm_env's discount at a termination; their wrapper stores 1 instead, noted beside
+each case; what the two sides' homomorphism losses treat differently at terminal rows by design is reported, not
+gated); the two sides' initialisations (the SAC family: orthogonal layers, each actor's mean and log-SD rows
+mutually orthogonal).
+
     git clone https://github.com/sahandrez/homomorphic_policy_gradient /work/ref/hpg   # checked at bf24c87
     OMP_NUM_THREADS=1 python benchmarks/check_authors_reference.py --hpg-path /work/ref/hpg [--algo hpg_sac drq]
 
 Each algorithm is a module ``benchmarks/authors_reference_<module>.py`` with ``ALGOS`` (``--algo`` name -> a function
 of the arguments returning its ``Case`` list) and optionally ``SPEED`` (see ``authors_reference_sac.py``);
-``MODULES`` below says which module holds which algorithm. Writes ``results/authors_reference.json`` (or
+``MODULES`` below says which module holds which algorithm; a module's ``FREE_RUNNING`` (``--algo`` name -> a function
+of the arguments returning free-running results, ``authors_reference_common.free_running``) is run after its cases.
+Writes ``results/authors_reference.json`` (or
 ``--output``) and prints a RESULTS table; exits 1 if any check is beyond its tolerance (or a requested algorithm's
 module is missing).
 """
@@ -30,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from authors_reference_common import TIGHT, file_sha256, run_case, time_interleaved
+from authors_reference_common import FREE, TIGHT, file_sha256, run_case, time_interleaved
 from common import machine, write_json
 
 #: --algo name -> the module (benchmarks/authors_reference_<module>.py) that defines it in its ALGOS
@@ -65,6 +79,7 @@ def run_standalone(module: Any, algo: str, args: argparse.Namespace) -> dict[str
     settings = argparse.Namespace(
         hpg_path=str(args.hpg_path),
         updates=args.updates,
+        free_updates=args.free_updates,
         pixel_batch_size=args.pixel_batch_size,
         time_batch_size=args.pixel_batch_size,
         time_repeats=args.speed_repeats if args.speed else 0,
@@ -126,7 +141,9 @@ def speed(module: Any, algo: str, args: argparse.Namespace) -> list[dict[str, An
     return rows
 
 
-def print_table(results: list[dict[str, Any]], speeds: list[dict[str, Any]]) -> None:
+def print_table(
+    results: list[dict[str, Any]], speeds: list[dict[str, Any]], free: list[dict[str, Any]] | None = None
+) -> None:
     print(
         "\n| case | updates | result | worst elementwise / tol | worst weight-change rel. diff | losses compared | worst loss rel. diff |"
     )
@@ -136,6 +153,19 @@ def print_table(results: list[dict[str, Any]], speeds: list[dict[str, Any]]) -> 
             f"| {r['name']} | {len(r['steps'])} | {'OK' if r['ok'] else 'FAIL'} | {r['worst_tol_ratio']:.2e} |"
             f" {r['worst_update_rel']:.2e} | {r['n_losses_compared']} | {r['worst_loss_rel']:.1e} |"
         )
+    if free:
+        print(
+            "\n| free running | updates | result | ours max \\|dw\\| | fused Adam copy max | largest copy max |"
+            " worst per-parameter median / copies' (gated, <= 10) | lr x1.01 copy: worst median ratio |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        for f in free:
+            v, b = f["verdict"], f["rounding_baselines"]
+            print(
+                f"| {f['name']} | {f['updates']} | {'OK' if f['ok'] else 'FAIL'} | {f['ours']['max_abs']:.2e} |"
+                f" {b['fused_adam']['max_abs']:.2e} | {v['baseline_max_abs']:.2e} | {v['worst_median_ratio']:.2g}"
+                f" ({v['worst_median_parameter']}) | {v['mismatch_worst_median_ratio']:.3g} |"
+            )
     if speeds:
         print("\n| algo | obs | \\|A\\| | precision | ours (ms) | reference (ms) | ours / reference |")
         print("|---|---|---|---|---|---|---|")
@@ -157,6 +187,12 @@ def main() -> None:
     parser.add_argument("--hpg-path", type=Path, required=True, help="checkout of the authors' code")
     parser.add_argument("--algo", nargs="+", choices=list(MODULES), default=list(MODULES))
     parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument(
+        "--free-updates",
+        type=int,
+        default=int(FREE["updates"]),
+        help="updates of the free-running comparison (states; 0: none)",
+    )
     parser.add_argument("--batch-size", type=int, default=256, help="batch of the state cases")
     parser.add_argument("--pixel-batch-size", type=int, default=256, help="batch of the pixel cases")
     parser.add_argument("--obs-dim", type=int, default=17, help="state dimension of the state cases")
@@ -187,6 +223,7 @@ def main() -> None:
     speeds: list[dict[str, Any]] = []
     missing: list[str] = []
     standalone: list[dict[str, Any]] = []
+    free: list[dict[str, Any]] = []
     explicit = "--algo" in sys.argv
     for algo in args.algo:
         module = algo_module(algo)
@@ -201,14 +238,23 @@ def main() -> None:
             continue
         for case in module.ALGOS[algo](args):
             results.append(run_case(case, args.noise_seed))
+        free_runner = getattr(module, "FREE_RUNNING", {}).get(algo)
+        if free_runner is not None and args.free_updates > 0:
+            print(f"{algo}: {args.free_updates} free-running updates per state case, no re-sync", flush=True)
+            free.extend(free_runner(args))
         if args.speed:
             speeds.extend(speed(module, algo, args))
-    print_table(results, speeds)
-    ok = all(r["ok"] for r in results) and all(r["ok"] for r in standalone) and not (explicit and missing)
+    print_table(results, speeds, free + [f for one in standalone for f in one["result"].get("free_running", [])])
+    ok = (
+        all(r["ok"] for r in results)
+        and all(r["ok"] for r in standalone)
+        and all(f["ok"] for f in free)
+        and not (explicit and missing)
+    )
     data = dict(
         command=" ".join(["python", "benchmarks/check_authors_reference.py", *sys.argv[1:]]),
         settings={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        tolerances=dict(tight=TIGHT),
+        tolerances=dict(tight=TIGHT, free_running=FREE),
         reference=dict(
             path=str(args.hpg_path),
             files={
@@ -226,6 +272,7 @@ def main() -> None:
         ),
         results=results,
         standalone=standalone,
+        free_running=free,
         speed=speeds,
         not_checked=missing,
         ok=ok,
