@@ -96,23 +96,24 @@ def check_keyword_arguments(algorithm: str, kwargs: dict[str, Any], accepted: It
 
 
 def _package_algorithm_arguments() -> dict[str, set[str]]:
-    """The constructor arguments of this package's algorithms (their own and their base classes')."""
+    """The constructor arguments (their own and their base classes') of this package's algorithms imported so far."""
     import inspect
 
-    import sb3_hpg
-
-    arguments = {}
-    for name in sb3_hpg.__all__:
-        algorithm = getattr(sb3_hpg, name)
-        if isinstance(algorithm, type) and issubclass(algorithm, EncodedOffPolicyMixin):
-            arguments[name] = {
-                parameter
-                for klass in algorithm.__mro__
-                if "__init__" in vars(klass)
-                for parameter in inspect.signature(klass.__init__).parameters
-                if parameter not in ("self", "kwargs", "args")
-            }
-    return arguments
+    arguments: dict[str, set[str]] = {}
+    pending = list(EncodedOffPolicyMixin.__subclasses__())
+    while pending:
+        algorithm = pending.pop()
+        pending.extend(algorithm.__subclasses__())
+        if not algorithm.__module__.startswith("sb3_hpg.") or not getattr(algorithm, "policy_aliases", None):
+            continue
+        arguments[algorithm.__name__] = {
+            parameter
+            for klass in algorithm.__mro__
+            if "__init__" in vars(klass)
+            for parameter in inspect.signature(klass.__init__).parameters
+            if parameter not in ("self", "kwargs", "args")
+        }
+    return dict(sorted(arguments.items()))
 
 
 def check_interval(name: str, value: Any) -> int:
