@@ -258,9 +258,15 @@ def suite_command(args: argparse.Namespace, folder: Path) -> list[str]:
     for name in args.algos:
         algo, params, policy_kwargs = algo_spec(name, args.steps, args.hidden, true_homomorphism, args.table)
         family_noise = (
-            args.sac_noise if algo in ("sac", "hpg_sac") else args.td3_noise if algo in ("td3", "hpg_td3") else None
+            getattr(args, "sac_noise", None)
+            if algo in ("sac", "hpg_sac")
+            else getattr(args, "td3_noise", None)
+            if algo in ("td3", "hpg_td3")
+            else None
         )
         if family_noise:
+            if algo == "td3":  # its zoo file's linear-schedule keys stay and rl-zoo3 refuses them with OU noise
+                raise SystemExit("--td3-noise applies to hpg_td3 arms; SB3's td3 keeps its zoo file's noise")
             kind, sigma = family_noise.split(":")
             params = {key: value for key, value in params.items() if not key.startswith("noise_")}
             params.update(noise_type={"ou": "ornstein-uhlenbeck", "normal": "normal"}[kind], noise_std=float(sigma))

@@ -137,3 +137,22 @@ def test_unknown_names_are_refused():
             lc.algo_spec(name, 1000)
     with pytest.raises(ValueError, match="--true-homomorphism"):
         lc.algo_spec("hpg_sac_true", 1000)
+
+
+def test_td3_noise_replaces_the_td3_familys_exploration_on_the_authors_table(tmp_path):
+    """--td3-noise ou:0.5: the TD3 family explores with OU noise (its linear-schedule keys dropped), SAC untouched."""
+    args = argparse.Namespace(
+        env="MountainCar3D-v0", algos=["hpg_td3", "hpg_td3_ablation", "hpg_td3_unclipped", "hpg_sac"],
+        seeds=[0], steps=2000, eval_freq=1000, eval_episodes=2, workers=1, hidden=None, train_freq=1, save_freq=1000,
+        sac_noise=None, td3_noise="ou:0.5", true_homomorphism=None, table="authors",
+    )  # fmt: skip
+    grid, _ = suite_grid(lc.suite_command(args, tmp_path))
+    params = {spec.folder_name: dict(item.partition(":")[::2] for item in spec.params) for spec in grid}
+    for label in ("hpg_td3", "hpg_td3_ablation", "hpg_td3_unclipped"):
+        assert params[label]["noise_type"] == "'ornstein-uhlenbeck'" and params[label]["noise_std"] == "0.5"
+        assert not {"noise_std_final", "noise_std_schedule_steps"} & set(params[label])
+    assert "noise_type" not in params["hpg_sac"]
+    assert params["hpg_td3_unclipped"]["store_unclipped_actions"] == "True"
+    assert "store_unclipped_actions" not in params["hpg_td3"]
+    with pytest.raises(SystemExit, match="applies to hpg_td3 arms"):
+        lc.suite_command(argparse.Namespace(**{**vars(args), "algos": ["td3"]}), tmp_path)
