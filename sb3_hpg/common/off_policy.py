@@ -253,7 +253,8 @@ class EncodedOffPolicyMixin:
     def learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> Any:
         """SB3's ``learn`` after a check of ``total_timesteps``: an integer >= 0 (``1e5`` is fine, ``-5`` or
         ``1.5`` raise ``ValueError``; SB3 itself would run nothing, or round). ``tb_log_name`` defaults to the
-        class name."""
+        class name. A call that ends before the model's first gradient step (every step so far within
+        ``learning_starts``: the replay buffer filled, no network trained) says so with a ``UserWarning``."""
         if (
             isinstance(total_timesteps, bool)
             or not isinstance(total_timesteps, (int, float, np.integer, np.floating))
@@ -264,7 +265,30 @@ class EncodedOffPolicyMixin:
             raise ValueError(f"total_timesteps must be an integer >= 0, got {total_timesteps!r}")
         if len(args) < 3 and "tb_log_name" not in kwargs:  # (callback, log_interval, tb_log_name, ...)
             kwargs["tb_log_name"] = type(self).__name__
-        return super().learn(int(total_timesteps), *args, **kwargs)  # type: ignore[misc]
+        result = super().learn(int(total_timesteps), *args, **kwargs)  # type: ignore[misc]
+        self._warn_if_nothing_trained(int(total_timesteps))
+        return result
+
+    def _warn_if_nothing_trained(self, total_timesteps: int) -> None:
+        """The warning of :meth:`learn` when no gradient step has been made yet (see there)."""
+        if getattr(self, "_n_updates", 0) > 0:
+            return
+        starts = int(getattr(self, "learning_starts", 0))
+        done = int(getattr(self, "num_timesteps", 0))
+        call = f"{type(self).__name__}.learn(total_timesteps={total_timesteps}) ended at {done} env steps"
+        if done <= starts:
+            message = (
+                f"{call}, before the first update: nothing was trained (learning_starts={starts}: updates start "
+                f"after the first {starts} steps, which only fill the replay buffer). Train with total_timesteps > "
+                f"{starts} (more steps, or learn(..., reset_num_timesteps=False) to continue), or pass a smaller "
+                "learning_starts."
+            )
+        else:
+            message = (
+                f"{call}, past learning_starts={starts}, without an update: nothing was trained (train_freq="
+                f"{getattr(self, 'train_freq', None)}, gradient_steps={getattr(self, 'gradient_steps', None)})."
+            )
+        warnings.warn(message, UserWarning, stacklevel=3)
 
     @classmethod
     def load(cls, path: Any, *args: Any, **kwargs: Any) -> Any:
@@ -325,6 +349,8 @@ class EncodedOffPolicyMixin:
         check_finite: bool = True,
     ) -> None:
         """Store and check the batch-path hyper-parameters (called from ``__init__`` before ``_setup_model``)."""
+        #: the latest value of every key logged by ``train()`` (empty until the first update)
+        self.last_train_logs: dict[str, float] = {}
         self.target_encoder = bool(target_encoder)
         self.check_finite = bool(check_finite)
         if mixed_precision not in MIXED_PRECISION_MODES:
