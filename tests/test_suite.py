@@ -714,3 +714,21 @@ def test_stop_request_sets_a_flag_then_stops() -> None:
     assert stop and stop.signal == "SIGINT"
     with pytest.raises(_Stop):
         stop(signal.SIGTERM, None)
+
+
+def test_a_suite_without_eval_freq_evaluates_and_leaves_no_ray_token(tmp_path: Path) -> None:
+    """Ray 2.61 writes a new token to ~/.ray/auth_token when it starts a local instance, and leaves it there."""
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {**suite_env(), "HOME": str(home)}
+    env.pop("RAY_AUTH_TOKEN", None)
+    command = [sys.executable, "-m", "sb3_hpg.zoo", "suite", "--algos", "td3", "--envs", ENV_ID, "-n", "40"]
+    command += ["-f", str(tmp_path / "runs"), "--num-cpus", "1", "--no-progress", "--eval-episodes", "1"]
+    command += ["--env-kwargs", "max_episode_steps:10", "-params", "learning_starts:10"]
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "the runs of 40 steps evaluate every 4 steps (10 evaluations of 1 episode;" in result.stdout
+    evaluations = np.load(tmp_path / "runs" / "td3" / f"{ENV_ID}_1" / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], np.arange(4, 41, 4))
+    assert "successes" in evaluations.files  # 3D Mountain Car reports info["is_success"]
+    assert not (home / ".ray").exists() and "auth_token" not in result.stdout + result.stderr

@@ -16,11 +16,16 @@
   hold an algorithm in several configurations (``sb3-hpg report`` shows each folder as one algorithm);
   ``--algo-params LABEL KEY:VALUE ...`` adds hyper-parameters to that label's runs only (after the shared
   ``-params``, which they override), e.g. ``mixed_precision`` for the algorithms that have it.
+- Evaluation: without ``--eval-freq`` each run evaluates 10 times (every ``n / 10`` steps of its ``-n`` or yaml
+  ``n_timesteps``, at most every 25,000 steps: rl-zoo3's default, which gives a run of fewer steps no evaluation
+  at all), and the suite says so; ``--eval-episodes`` as rl-zoo3 (default 5). :func:`with_default_evaluation`.
 - Order: runs start seed by seed (every algorithm and env on seed 0, then seed 1, ...), so a grid stopped half-way
   has every algorithm on the same seeds.
 - Ray: a new local Ray instance by default (``ray.init(address="local")``, even when ``ray start`` runs a cluster on
   the machine; ``--num-cpus`` / ``--num-gpus`` limit what it offers),
-  ``--address`` joins a running cluster (``ray start --head`` / ``ray start --address ...``).
+  ``--address`` joins a running cluster (``ray start --head`` / ``ray start --address ...``). A local instance
+  runs without Ray's dashboard, with an authentication token of the driver process only (nothing written to
+  ``~/.ray``), and is shut down at the end.
 - Results on a cluster: ``FOLDER`` must be a **shared path**, mounted at the same absolute path on every node (NFS,
   a cluster file system). The suite writes a token in ``FOLDER/.sb3_hpg_suite/token`` and each task checks it before
   training: a task on a node that does not see the driver's folder fails at once, naming the node and the folder.
@@ -54,7 +59,7 @@ import sys
 import time
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +77,7 @@ from sb3_hpg.suite.state import (
 )
 from sb3_hpg.suite.tasks import TASK_SETS, task_set
 from sb3_hpg.zoo.exp_manager import ZooConfigError
+from sb3_hpg.zoo.helpers import ZOO_EVAL_FREQ
 
 PROG = "sb3-hpg suite"
 STATE_DIR = Path(".sb3_hpg_suite")
@@ -103,6 +109,8 @@ class RunSpec:
     seed: int
     label: str = ""
     params: tuple[str, ...] = ()
+    #: flags the suite adds to this run's (the evaluation frequency it chooses, see :func:`with_default_evaluation`)
+    extra_args: tuple[str, ...] = ()
 
     @property
     def folder_name(self) -> str:
@@ -116,8 +124,9 @@ class RunSpec:
         return Path(folder) / self.folder_name / f"{self.env_id}_{self.seed + 1}"
 
     def train_args(self, shared: Sequence[str]) -> list[str]:
-        """``sb3-hpg train`` flags of this run: ``shared`` with :attr:`params` merged into its ``-params``."""
-        return merge_params(shared, self.params)
+        """``sb3-hpg train`` flags of this run: :attr:`extra_args`, then ``shared`` with :attr:`params` merged into
+        its ``-params``."""
+        return [*self.extra_args, *merge_params(shared, self.params)]
 
 
 #: rl-zoo3's flag for hyper-parameter overrides (``-params KEY:VALUE ...``) and its long form
@@ -488,6 +497,128 @@ def _check_params(label: str, algo: str, env_id: str, params: tuple[str, ...], t
         raise SuiteError(f"{where}: {error}") from error
 
 
+#: rl-zoo3's evaluation episodes when ``--eval-episodes`` is not given
+ZOO_EVAL_EPISODES = 5
+#: evaluations per run that the suite's default frequency gives (``--eval-freq`` not given)
+EVALUATIONS_PER_RUN = 10
+
+
+def default_eval_freq(n_timesteps: int) -> int:
+    """The suite's evaluation frequency for a run of ``n_timesteps`` steps: :data:`EVALUATIONS_PER_RUN` evaluations,
+    never less often than rl-zoo3's every :data:`ZOO_EVAL_FREQ` steps."""
+    return max(1, min(ZOO_EVAL_FREQ, int(n_timesteps) // EVALUATIONS_PER_RUN))
+
+
+def run_length(spec: RunSpec, train_args: Sequence[str]) -> int | None:
+    """The steps a run trains: ``-n``, else ``n_timesteps`` of its ``-params``, else its yaml entry's; ``None``
+    when not known (a yaml entry that cannot be read)."""
+    from sb3_hpg.zoo.helpers import peek_flag
+
+    args = spec.train_args(train_args)
+    n = peek_flag(args, "-n", "--n-timesteps")
+    if n is not None and int(n) > 0:
+        return int(n)
+    items = dict(item.partition(":")[::2] for item in params_items(args))
+    value: Any = items.get("n_timesteps")
+    if value is None:
+        found = yaml_entry(spec.algo, spec.env_id, train_args)
+        entry = found.get("entry") if found else None
+        value = entry.get("n_timesteps") if isinstance(entry, dict) else None
+    try:
+        return int(float(value)) if value is not None else None
+    except (TypeError, ValueError):
+        return None
+
+
+def with_default_evaluation(grid: Sequence[RunSpec], train_args: Sequence[str]) -> tuple[list[RunSpec], list[str]]:
+    """
+    The grid with an evaluation frequency fit for each run's length when ``--eval-freq`` is not given: rl-zoo3's
+    default (every 25,000 steps) gives no evaluation at all to a run of fewer steps, and ``sb3-hpg report`` has
+    nothing to read. Each run of ``n`` steps evaluates every :func:`default_eval_freq` ``(n)`` steps (the flag is
+    added where that differs from rl-zoo3's default). With ``--eval-freq`` given: notes on the runs it leaves
+    without an evaluation.
+
+    :return: the grid and the lines to print
+    """
+    from sb3_hpg.zoo.helpers import has_flag, peek_flag
+
+    lengths = {spec: run_length(spec, train_args) for spec in grid}
+    if has_flag(train_args, "--eval-freq"):
+        freq = int(peek_flag(train_args, "--eval-freq"))
+        short = sorted({n for n in lengths.values() if n is not None and (freq <= 0 or freq > n)})
+        notes = []
+        if short:
+            what = "no evaluation" if freq <= 0 else f"an evaluation every {freq} steps, after their last step"
+            notes.append(
+                f"warning: --eval-freq {freq} gives the runs of {', '.join(map(str, short))} steps {what}: "
+                "sb3-hpg report will have nothing to read of them"
+            )
+        return list(grid), notes
+    episodes = peek_flag(train_args, "--eval-episodes") or ZOO_EVAL_EPISODES
+    chosen: list[RunSpec] = []
+    said: dict[tuple[int, int], None] = {}
+    unknown: list[str] = []
+    for spec in grid:
+        n = lengths[spec]
+        if n is None:
+            unknown.append(spec.name)
+            chosen.append(spec)
+            continue
+        freq = default_eval_freq(n)
+        said[(n, freq)] = None
+        chosen.append(spec if freq == ZOO_EVAL_FREQ else replace(spec, extra_args=("--eval-freq", str(freq))))
+    notes = [
+        f"no --eval-freq given: the runs of {n} steps evaluate every {freq} steps ({n // freq} evaluations of "
+        f"{episodes} episode{'s' * (str(episodes) != '1')}"
+        + (
+            f"; rl-zoo3's default, every {ZOO_EVAL_FREQ} steps, would give {n // ZOO_EVAL_FREQ or 'none'})"
+            if freq != ZOO_EVAL_FREQ
+            else ", rl-zoo3's default)"
+        )
+        + "; pass --eval-freq N to choose"
+        for n, freq in said
+    ]
+    if unknown:
+        notes.append(
+            f"no --eval-freq given and the length of {len(unknown)} run(s) is not known ({unknown[0]} ...): they "
+            f"evaluate every {ZOO_EVAL_FREQ} steps (rl-zoo3's default); pass --eval-freq N to choose"
+        )
+    return chosen, notes
+
+
+def keep_started_evaluation(
+    grid: Sequence[RunSpec], folder: Path, train_args: Sequence[str]
+) -> tuple[list[RunSpec], list[str]]:
+    """
+    A run folder started with another evaluation frequency of the suite's choosing (an earlier ``-n``, or a suite
+    version that chose none) goes on as it was started: its run keeps the recorded ``--eval-freq`` (or none), so
+    that its identity matches and it resumes. Frequencies the user gives are never replaced.
+
+    :return: the grid and the notes to print
+    """
+    from sb3_hpg.zoo.helpers import peek_flag
+
+    def identity(s: RunSpec) -> dict[str, Any]:
+        entry = yaml_entry(s.algo, s.env_id, train_args)
+        return run_identity(s.algo, s.folder_name, s.env_id, s.seed, s.train_args(train_args), entry)
+
+    kept: list[RunSpec] = []
+    notes: list[str] = []
+    for spec in grid:
+        run_dir = spec.run_dir(folder)
+        if spec.extra_args and folder_state(run_dir, spec.env_id) == "suite":
+            recorded = read_identity(run_dir) or {}
+            if identity_difference(recorded, identity(spec)) is not None:
+                started = peek_flag(recorded.get("train_args") or [], "--eval-freq")
+                candidate = replace(spec, extra_args=("--eval-freq", str(started)) if started else ())
+                if identity_difference(recorded, identity(candidate)) is None:
+                    how = f"every {started} steps" if started else f"rl-zoo3's default (every {ZOO_EVAL_FREQ} steps)"
+                    notes.append(f"{spec.name}: started with evaluations {how}: goes on so")
+                    spec = candidate
+        kept.append(spec)
+    return kept, notes
+
+
 def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -693,6 +824,28 @@ def _write_identity(run_dir: Path, identity: dict[str, Any]) -> None:
         atomic_write_text(run_dir / IDENTITY_FILE, json.dumps(identity, indent=1))
 
 
+#: Ray's authentication settings: a token in the environment, or the path of a token file (default ~/.ray/auth_token)
+RAY_TOKEN_ENV = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+_private_ray_token: str | None = None
+
+
+def use_private_ray_token() -> None:
+    """
+    Give the local Ray instance the suite starts a token of this process (``RAY_AUTH_TOKEN`` in its environment,
+    which Ray's processes inherit) unless the user set Ray's authentication: Ray would otherwise write a new token
+    to ``~/.ray/auth_token`` and leave it there. The token is the same for every instance this process starts (Ray
+    keeps the first one a process uses).
+    """
+    global _private_ray_token
+    if any(os.environ.get(name) for name in RAY_TOKEN_ENV) or os.environ.get("RAY_AUTH_MODE", "") == "disabled":
+        return
+    if _private_ray_token is None:
+        import secrets
+
+        _private_ray_token = secrets.token_hex(32)
+    os.environ["RAY_AUTH_TOKEN"] = _private_ray_token
+
+
 #: Starts of a local Ray instance before the suite gives up: Ray waits a fixed 30 s for its raylet to register,
 #: which an overloaded machine can exceed once
 RAY_START_ATTEMPTS = 3
@@ -748,6 +901,7 @@ def run_suite(argv: Sequence[str]) -> int:
     labels = [label for label, _ in parse_algos(args.algos)]
     grid = build_grid(args.algos, envs, args.seeds, parse_algo_params(args.algo_params, labels))
     _check_configs(grid, train_args)
+    grid, evaluation_notes = with_default_evaluation(grid, train_args)
 
     try:
         import ray
@@ -760,8 +914,9 @@ def run_suite(argv: Sequence[str]) -> int:
     _check_folder(folder)
     lock = acquire_driver_lock(folder)
     try:
+        grid, kept_notes = keep_started_evaluation(grid, folder, train_args)
         identities, notes = check_run_folders(grid, folder, train_args)
-        for note in notes:
+        for note in [*evaluation_notes, *kept_notes, *notes]:
             print(f"{PROG}: {note}", flush=True)
         token = uuid.uuid4().hex
         atomic_write_text(folder / TOKEN_FILE, token)
@@ -776,6 +931,7 @@ def run_suite(argv: Sequence[str]) -> int:
             # machine (ray.init() alone would join the one named in /tmp/ray/ray_current_cluster, even a dead one).
             # Its workers at the driver's priority, not Ray's nice 15
             os.environ.setdefault(WORKER_NICENESS_ENV, "0")
+            use_private_ray_token()
             init_local_ray(args.num_cpus, args.num_gpus)
             started = True
         reaper = start_reaper() if started else None

@@ -49,6 +49,7 @@ from sb3_hpg.zoo.exp_manager import ZooConfigError
 from sb3_hpg.zoo.helpers import (
     INFERENCE_BUFFER_SIZE,
     PROG,
+    ZOO_EVAL_FREQ,
     Command,
     check_env_id,
     dispatch,
@@ -152,9 +153,34 @@ def _with_default_conf(args: list[str]) -> list[str]:
     return [*args, "-conf", str(path)]
 
 
+def evaluation_note(args: Sequence[str]) -> str | None:
+    """
+    A warning when a training's ``-n`` ends before its first evaluation (``--eval-freq``, rl-zoo3's default every
+    25,000 steps): rl-zoo3 then writes no ``evaluations.npz`` and ``sb3-hpg report`` has nothing to read.
+    ``None`` when the run evaluates (or its length is the yaml's).
+    """
+    try:
+        n = int(peek_flag(args, "-n", "--n-timesteps") or -1)
+        freq = int(peek_flag(args, "--eval-freq") or ZOO_EVAL_FREQ)
+    except ValueError:  # rl-zoo3's own parser reports it
+        return None
+    if n <= 0 or (0 < freq <= n) or has_flag(args, "-optimize", "--optimize-hyperparameters"):
+        return None
+    given = "--eval-freq" if has_flag(args, "--eval-freq") else "rl-zoo3's default --eval-freq"
+    return (
+        f"warning: -n {n} ends before the first evaluation ({given} {freq}"
+        f"{': no evaluation' if freq <= 0 else ''}): no evaluations.npz for {PROG} report or plot; pass "
+        f"--eval-freq {max(n // 10, 1)} for 10 evaluations"
+    )
+
+
 def cmd_train(args: list[str], prog: str = f"{PROG} train") -> int:
     _prepare(args)
     import rl_zoo3.train
+
+    note = evaluation_note(args)
+    if note is not None:
+        print(f"{prog}: {note}", flush=True)
 
     from sb3_hpg.common.system import tune_malloc_for_training
 

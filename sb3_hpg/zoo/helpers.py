@@ -24,6 +24,9 @@ PROG = "sb3-hpg"
 #: storage)
 INFERENCE_BUFFER_SIZE = 64
 
+#: rl-zoo3's evaluation frequency (steps) when ``--eval-freq`` is not given
+ZOO_EVAL_FREQ = 25_000
+
 #: A command: a function of its arguments returning the exit status, and a one-line help
 Command = tuple[Callable[[list[str]], int], str]
 
