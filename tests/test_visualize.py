@@ -11,7 +11,7 @@ import torch as th
 from suite_helpers import ENV_ID, tiny_train_flags
 
 from sb3_hpg.cli import main
-from sb3_hpg.suite.visualize import pca, value_equivalence_curve
+from sb3_hpg.suite.visualize import logged_curve, pca, value_equivalence_curve
 
 
 def train(folder, algo: str, tb=None) -> str:
@@ -83,6 +83,10 @@ def test_visualize_tiny_run(tmp_path, algo):
     np.testing.assert_allclose(values, logged, rtol=5e-3)  # stdout shows 3 significant digits
     assert np.all(np.diff(steps) > 0) and steps[-1] <= 200
     assert source == (str(tb) if tb else "logs")
+    # any logged key the same way: g's image width (the demo prints its last value)
+    _, widths, width_source = logged_curve(run, "train/g_image_width", tb)
+    logged = [float(row[2]) for row in rows if len(row) > 2 and row[1].strip() == "g_image_width"]
+    assert width_source == source and len(widths) == len(logged) > 0 and np.all((widths >= 0) & (widths <= 2))
 
 
 def test_pca_and_errors(tmp_path, capsys):
@@ -142,3 +146,25 @@ def test_visualize_refuses_a_pixel_model_in_a_state_run(tmp_path, capsys):
     error = capsys.readouterr().err
     assert f"the model does not fit the env {ENV_ID} as made for it" in error and "Traceback" not in error
     assert len(error.strip().splitlines()) == 1
+
+
+def test_the_zero_action_trajectory_is_drawn_visibly() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    from matplotlib import pyplot as plt
+
+    from sb3_hpg.suite.visualize import ZERO_ACTION, plot_trajectories
+
+    still = np.zeros((50, 3)) + 1e-4 * np.arange(50)[:, None]  # a cartpole at rest: f(s) barely moves
+    moving = np.linspace(0, 1, 50)[:, None] * np.array([1.0, 2.0, 0.0])
+    fig, ax = plt.subplots()
+    lines = plot_trajectories(
+        ax, {ZERO_ACTION: still, "a0 = +max": moving, "a0 = -max": -moving}, np.zeros(3), np.eye(3)[:2]
+    )
+    zero = lines[ZERO_ACTION]
+    assert zero.get_marker() == "o" and zero.get_linestyle() == "--"
+    assert zero.get_zorder() > max(line.get_zorder() for name, line in lines.items() if name != ZERO_ACTION)
+    assert ax.get_lines()[-1] is zero  # drawn last: above the start markers
+    assert any("stays near its start" in text.get_text() for text in ax.texts)
+    plt.close(fig)

@@ -197,18 +197,67 @@ def constant_action_trajectories(model: Any, env: Any, length: int, seed: int = 
     return out
 
 
+#: the trajectory under the zero action: drawn last, on top, dashed with a marker at every step (it often stays near
+#: its start, e.g. a cartpole whose pole hangs still, where a plain line hid under the others and the start marker)
+ZERO_ACTION = "a = 0"
+
+
+def plot_trajectories(ax: Any, trajectories: dict[str, np.ndarray], mean: np.ndarray, components: np.ndarray) -> dict:
+    """
+    Draw the constant-action trajectories (projected on the PCA ``mean``, ``components``) on ``ax``: each a line
+    from a black start dot; :data:`ZERO_ACTION` last and above the others, black, dashed, a marker at each step,
+    and an annotation when it stays within 2% of the figure's extent.
+
+    :return: the line of each trajectory, by name
+    """
+    projected = {name: (points - mean) @ components.T for name, points in trajectories.items()}
+    lines = {}
+    for name, xy in projected.items():
+        if name != ZERO_ACTION:
+            lines[name] = ax.plot(xy[:, 0], xy[:, 1], "-", lw=1.2, label=name, zorder=2)[0]
+        ax.plot(xy[0, 0], xy[0, 1], "k.", ms=6, zorder=3)
+    if ZERO_ACTION in projected:
+        xy = projected[ZERO_ACTION]
+        lines[ZERO_ACTION] = ax.plot(
+            xy[:, 0], xy[:, 1], "--", color="black", lw=1.8, marker="o", ms=3.5, mfc="white", label=ZERO_ACTION,
+            zorder=5,
+        )[0]  # fmt: skip
+        every = np.concatenate(list(projected.values()))
+        extent = float(np.ptp(every, axis=0).max()) if len(every) else 0.0
+        if extent > 0 and float(np.ptp(xy, axis=0).max()) < 0.02 * extent:
+            ax.annotate(
+                f"{ZERO_ACTION}: stays near its start ({len(xy)} steps)",
+                xy=(xy[-1, 0], xy[-1, 1]),
+                xytext=(12, 12),
+                textcoords="offset points",
+                fontsize="small",
+                arrowprops={"arrowstyle": "->", "lw": 0.8},
+                zorder=6,
+            )
+    return lines
+
+
 def value_equivalence_curve(run_dir: Path, tb_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray, str]:
     """
     ``train/value_equivalence_error`` against steps: from ``progress.csv`` files, else tensorboard event files,
     else the SB3 tables in the run's ``*.log`` files. Returns steps, values and the source ("" if none found).
     """
+    return logged_curve(run_dir, VE_KEY, tb_dir)
+
+
+def logged_curve(run_dir: Path, key: str, tb_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray, str]:
+    """
+    A logged value (``key``, e.g. ``train/g_image_width``) against steps, found as
+    :func:`value_equivalence_curve` finds the value-equivalence error.
+    """
+    run_dir = Path(run_dir)
     for path in sorted(run_dir.rglob("progress.csv")):
         with open(path) as file:
-            rows = [row for row in csv.DictReader(file) if row.get(VE_KEY) not in (None, "")]
+            rows = [row for row in csv.DictReader(file) if row.get(key) not in (None, "")]
         if rows:
             return (
                 np.array([float(r["time/total_timesteps"]) for r in rows]),
-                np.array([float(r[VE_KEY]) for r in rows]),
+                np.array([float(r[key]) for r in rows]),
                 str(path),
             )
     for folder in [f for f in (tb_dir, run_dir) if f is not None]:
@@ -220,12 +269,13 @@ def value_equivalence_curve(run_dir: Path, tb_dir: Path | None = None) -> tuple[
             for event in events:
                 accumulator = EventAccumulator(str(event), size_guidance={"scalars": 0})
                 accumulator.Reload()
-                if VE_KEY in accumulator.Tags()["scalars"]:
-                    points.update({e.step: e.value for e in accumulator.Scalars(VE_KEY)})
+                if key in accumulator.Tags()["scalars"]:
+                    points.update({e.step: e.value for e in accumulator.Scalars(key)})
             if points:
                 steps = np.array(sorted(points), dtype=np.float64)
                 return steps, np.array([points[int(s)] for s in steps]), str(folder)
     row = re.compile(r"^\|\s+(\w+)\s+\|\s+([-+0-9.eE]+)\s+\|")
+    name = key.rpartition("/")[2]  # SB3's tables show the key without its group
     points = {}
     for log in sorted(run_dir.glob("*.log")):
         table: dict[str, float] = {}
@@ -234,8 +284,8 @@ def value_equivalence_curve(run_dir: Path, tb_dir: Path | None = None) -> tuple[
             if match:
                 table[match.group(1)] = float(match.group(2))
             elif line.startswith("---"):  # a table's first or last line
-                if "total_timesteps" in table and "value_equivalence_error" in table:
-                    points[int(table["total_timesteps"])] = table["value_equivalence_error"]
+                if "total_timesteps" in table and name in table:
+                    points[int(table["total_timesteps"])] = table[name]
                 table = {}
     if points:
         steps = np.array(sorted(points), dtype=np.float64)
@@ -281,10 +331,7 @@ def visualize(
 
     mean, components = projections["abstract_states"]
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    for name, points in trajectories.items():
-        xy = (points - mean) @ components.T
-        ax.plot(xy[:, 0], xy[:, 1], "-", lw=1.2, label=name)
-        ax.plot(xy[0, 0], xy[0, 1], "k.", ms=6)
+    plot_trajectories(ax, trajectories, mean, components)
     ax.set_title(f"f(E(o_t)) under constant actions ({env_id})", fontsize="medium")
     ax.set_xlabel("PC1 of f(s)")
     ax.set_ylabel("PC2 of f(s)")
