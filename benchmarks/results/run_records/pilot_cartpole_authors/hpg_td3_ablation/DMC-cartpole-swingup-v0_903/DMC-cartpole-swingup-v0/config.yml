@@ -1,0 +1,68 @@
+!!python/object/apply:collections.OrderedDict
+- - - abstract_critic_update
+    - after
+  - - abstract_side
+    - false
+  - - abstract_target_noise
+    - abstract
+  - - actor_loss_noise
+    - false
+  - - augment_images
+    - false
+  - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - defaults
+    - authors
+  - - delayed_updates_at_first_step
+    - true
+  - - detach_abstract_critic_inputs
+    - true
+  - - exploration_noise_final
+    - 0.1
+  - - exploration_noise_initial
+    - 1.0
+  - - exploration_noise_steps
+    - 100000
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - lax_distance
+    - authors
+  - - lax_transition_weight
+    - discount
+  - - learning_rate
+    - 0.0001
+  - - learning_starts
+    - 2000
+  - - model_targets
+    - n_step
+  - - n_steps
+    - 3
+  - - n_timesteps
+    - 500000
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 2
+  - - policy_kwargs
+    - dict(net_arch=[256, 256], n_critics=1, abstract_state_dim=50, abstract_action_dim=50,
+      homomorphism_net_arch=[256, 256], transition_sigma='sigmoid', weight_init='orthogonal')
+  - - target_actor
+    - true
+  - - target_encoder
+    - false
+  - - target_noise_clip
+    - 0.3
+  - - target_policy_noise
+    - null
+  - - target_update_interval
+    - 2
+  - - tau
+    - 0.01
+  - - train_freq
+    - 1
+  - - uniform_warmup
+    - true
