@@ -1,0 +1,77 @@
+!!python/object/apply:collections.OrderedDict
+- - - abstract_actor_update
+    - after
+  - - abstract_critic_update
+    - after
+  - - abstract_policy
+    - separate
+  - - abstract_side
+    - false
+  - - augment_images
+    - false
+  - - batch_size
+    - 256
+  - - buffer_size
+    - 20000
+  - - critic_loss_scale
+    - 1.0
+  - - defaults
+    - authors
+  - - detach_abstract_critic_inputs
+    - true
+  - - ent_coef
+    - auto_0.01
+  - - ent_coef_betas
+    - !!python/tuple
+      - 0.9
+      - 0.999
+  - - ent_coef_learning_rate
+    - 0.1
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 1
+  - - lax_distance
+    - authors
+  - - lax_transition_weight
+    - discount
+  - - learning_rate
+    - 0.0001
+  - - learning_starts
+    - 2000
+  - - lift_to
+    - abstract
+  - - lifting_coef
+    - 100.0
+  - - lifting_reduction
+    - mean
+  - - lifting_samples
+    - 100
+  - - model_targets
+    - n_step
+  - - n_steps
+    - 3
+  - - n_timesteps
+    - 500000
+  - - policy
+    - MlpPolicy
+  - - policy_delay
+    - 2
+  - - policy_kwargs
+    - dict(net_arch=[256, 256], homomorphism_net_arch=[256, 256], abstract_state_dim=50,
+      log_std_squash='tanh', log_std_bounds=(-10.0, 2.0), weight_init='orthogonal',
+      transition_sigma='sigmoid')
+  - - target_actor
+    - true
+  - - target_encoder
+    - false
+  - - target_entropy
+    - auto
+  - - target_update_interval
+    - 2
+  - - tau
+    - 0.01
+  - - temperature_loss
+    - alpha
+  - - train_freq
+    - 1
